@@ -33,12 +33,12 @@ import numpy as np
 from rrtrack import config as config_mod
 from rrtrack.io import open_source
 from rrtrack.io.prefetch import prefetch
-from rrtrack.pipeline import Pipeline
+from rrtrack.methods import make_method
 from rrtrack.replay import read_archive
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.record import write_recording
 from rrtrack.sim.sensors import sensor_by_name
-from rrtrack.sinks.mcap_archive import McapArchiveSink
+from rrtrack.sinks.archive import McapArchiveSink
 from rrtrack.sinks.summary import SummarySink
 from rrtrack.sinks.tracks_csv import TracksCsvSink
 
@@ -55,11 +55,11 @@ def recording(workdir: Path) -> Path:
 
 def run(path: Path, out: Path, *, logging: bool) -> dict[str, object]:
     """One `rrtrack run`-shaped pass (prefetched decode, pipeline, CSV, summary[, .rrd, archive])."""
-    from rrtrack.sinks.rerun_sink import RerunSink
+    from rrtrack.sinks.rerun import RerunSink
 
     reader = open_source(path)
     topic = reader.info().topic or "/points"
-    pipeline = Pipeline(config_mod.load())
+    pipeline = make_method("voting", config_mod.load())
     out.mkdir(parents=True, exist_ok=True)
     rerun_ms: list[float] = []
     with ExitStack() as stack:
@@ -93,13 +93,13 @@ def main() -> int:
         work.mkdir(parents=True, exist_ok=True)
         rec = recording(work)
         # Warm-up: numba compile / cache load, rerun and protobuf imports.
-        pipeline = Pipeline(config_mod.load())
+        pipeline = make_method("voting", config_mod.load())
         frames = list(open_source(rec).frames())
         with McapArchiveSink(work / "warm.mcap") as sink:
             for f in frames[:30]:
                 sink.write(pipeline.process(f))
         t0 = time.perf_counter()
-        pipeline = Pipeline(config_mod.load())
+        pipeline = make_method("voting", config_mod.load())
         for f in frames:
             pipeline.process(f)
         alone_fps = len(frames) / (time.perf_counter() - t0)

@@ -37,16 +37,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from naive_stages import naive_kernels  # noqa: E402
-
 from rrtrack import config as config_mod  # noqa: E402
-from rrtrack.cli.run_cmd import run_pipeline  # noqa: E402
 from rrtrack.io import open_source  # noqa: E402
-from rrtrack.pipeline import Pipeline  # noqa: E402
+from rrtrack.methods import make_method  # noqa: E402
+from rrtrack.runner import run as run_pipeline  # noqa: E402
 from rrtrack.sim.cases import build_case  # noqa: E402
 from rrtrack.sim.record import write_recording  # noqa: E402
 from rrtrack.sim.sensors import sensor_by_name  # noqa: E402
 from rrtrack.types import Frame  # noqa: E402
+
+from naive_stages import naive_kernels  # noqa: E402
 
 CASE, SENSOR, DURATION_S = "case4", "os1-32", 30.0
 TARGET_FPS, TARGET_P99_MS = 150.0, 15.0
@@ -106,12 +106,12 @@ def in_memory_pass(frames: list[Frame]) -> tuple[float, int, dict[str, float]]:
     """One pass of a fresh pipeline over the decoded frames: p99 of per-frame pipeline ms (sum
     of stages) once the background is learned, the number of learning frames left out, and the
     per-stage median ms over those learning frames (every point above the floor is an ROI then)."""
-    pipeline = Pipeline(config_mod.load(None))
+    pipeline = make_method("voting", config_mod.load(None))
     totals: list[float] = []
     learning: dict[str, list[float]] = {}
     for frame in frames:
         result = pipeline.process(frame)
-        if result.learning:
+        if result.records is None or result.background_learning:  # the floor wait and background learning
             for st in result.stages:
                 learning.setdefault(st.name, []).append(st.ms)
         else:
@@ -154,7 +154,7 @@ def memory_check(frames: list[Frame], count: int, probe: int) -> dict[int, tuple
     peak MB), RSS (now, peak MB) and the median pipeline ms of the last `probe` frames."""
     marks: dict[int, tuple[float, float, float, float, float]] = {}
     tracemalloc.start()  # after decoding: the held frames are not counted, only what the pipeline allocates
-    pipeline = Pipeline(config_mod.load(None))
+    pipeline = make_method("voting", config_mod.load(None))
     window: list[float] = []
     for frame in looped(frames, count):
         result = pipeline.process(frame)

@@ -15,7 +15,7 @@ Same signatures, checks and results as `rrtrack.kernels.image` and `rrtrack.kern
 that holds one of the numba wrappers under its own name (`from rrtrack.kernels.x import f`).
 
     with naive_kernels() as patched:
-        Pipeline(cfg).process(frame)   # runs on the numpy versions
+        make_method("voting", cfg).process(frame)   # runs on the numpy versions
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def naive_kernels() -> Iterator[list[str]]:
     for mod_name in KERNEL_MODULES:
         mod = importlib.import_module(mod_name)
         originals.update({name: getattr(mod, name) for name in KERNELS if hasattr(mod, name)})
-    # Every module holding a numba wrapper by name (rrtrack.pipeline, stages.background, roi,
+    # Every module holding a numba wrapper by name (methods.voting, stages.background, roi,
     # voxels, segments today), found by identity so a new importer is not missed. A kernel a
     # module has not got (yet) is simply skipped.
     patches = []

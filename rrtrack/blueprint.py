@@ -17,7 +17,8 @@ behind each decision. The log under the scene has the experts' verdicts and the 
 opened with `blueprints/default.rbl`.
 
 `blueprints/make_default.py` saves the layouts as `blueprints/default.rbl` and `blueprints/svm.rbl`;
-`RerunSink` sends them with every recording. Entity paths are those of `rrtrack.sinks.rerun_sink`.
+`RerunSink` sends them with every recording. Entity paths are those of `rrtrack.sinks.rerun` (the
+plumbing in `sink`, the views in `voting` and `svm`).
 """
 
 from __future__ import annotations

@@ -1,12 +1,17 @@
 """Archive -> FrameResults: read back what `McapArchiveSink` wrote, exactly as the pipeline made it.
 
-`read_archive` rebuilds each frame from its messages (see `rrtrack.sinks.mcap_archive`): the
+`read_archive` rebuilds each frame from its messages (the format: `rrtrack.archive.format`): the
 `Frame` from the cloud, `foreground` / `roi_index` / `Objects.point_object` (svm method:
-`Clusters.labels`, and `Clusters.point_index` from them) from the cloud's per-point `stage` and
-`object` fields, the stage records (the svm method's learning step too) from the `rrtrack.*` JSON channels,
-the warnings from the foxglove.Log channel, learning, floor_from_sensor and per-stage stats from
-the frame record. Values and dtypes come back equal, so a sink draws a replayed run exactly as
-the live one. A frame is delivered when its frame record (written last) has been read, so an
+`SvmRecords.kept`, `Clusters.labels`, and `Clusters.point_index` from them) from the cloud's
+per-point `stage` and `object` fields, the stage records (the svm method's learning step too)
+from the `rrtrack.*` JSON channels, the warnings from the foxglove.Log channel, background
+learning, floor_from_sensor and per-stage stats from the frame record.
+
+The records come back typed: `SvmRecords` (method "svm") when the frame has the svm method's
+records, else `VotingRecords` (method "voting": an archive does not say whether the voting or
+the hybrid method wrote them), and None for a frame whose frame record lists no stage record
+(the method was waiting for the floor). Values and dtypes come back equal, so a sink draws a
+replayed run exactly as the live one. A frame is delivered when its frame record (written last) has been read, so an
 archive cut short by a crash yields every complete frame, then an `InputWarning`.
 """
 
@@ -27,20 +32,27 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
+from rrtrack.archive.codec import decode_array, decode_record, record_types
+from rrtrack.archive.format import (
+    ARCHIVE_METADATA,
+    FRAME_RECORDS,
+    FRAME_TOPIC,
+    LOG_TOPIC,
+    SVM_CHANNELS,
+    TRACKS,
+    RecordChannel,
+    decode_membership,
+    point_fields,
+)
 from rrtrack.errors import CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning
 from rrtrack.io.mcap import MAGIC, ROS_CLOUD_SCHEMAS
-from rrtrack.io.pointcloud2 import cloud_from_ros, decode_cloud, structured_dtype
-from rrtrack.sinks.mcap_archive import (
-    ARCHIVE_METADATA, FOREGROUND, FRAME_TOPIC, IN_ROI, LOG_TOPIC, OBJECT_FIELD, RECORDS, STAGE_FIELD, SVM_RECORDS,
-    decode_array, decode_record, derived_point_index, record_types,
-)
-from rrtrack.types import FrameResult, StageStats
+from rrtrack.io.pointcloud2 import cloud_from_ros, decode_cloud
+from rrtrack.types import FrameResult, StageStats, SvmRecords, VotingRecords
 
 # Errors the mcap library raises on damaged data (as in rrtrack.io.mcap).
 _DAMAGE = (McapError, EOFError, ValueError, KeyError, IndexError, OSError, RuntimeError, AssertionError)
-_TOPIC_ATTR = {topic: attr for table in (RECORDS, SVM_RECORDS) for attr, (topic, _, _) in table.items()}
-# The record class whose per-point field the cloud's `object` field holds, and that field.
-_POINT_FIELD = {"Objects": "point_object", "Clusters": "labels"}
+_RECORD_TOPICS = {channel.topic for table in FRAME_RECORDS.values() for _, channel in table if channel is not None}
+_SVM_TOPICS = {channel.topic for channel in SVM_CHANNELS}
 
 
 class JsonDecoderFactory(DecoderFactory):
@@ -127,8 +139,8 @@ def read_archive(path: str | Path) -> Iterator[FrameResult]:
             topic = channel.topic
             if schema is not None and schema.name in ROS_CLOUD_SCHEMAS:
                 pending["cloud"] = (decoded, message.log_time, topic)
-            elif topic in _TOPIC_ATTR:
-                pending[_TOPIC_ATTR[topic]] = decoded
+            elif topic in _RECORD_TOPICS:
+                pending[topic] = decoded
             elif topic == LOG_TOPIC:
                 pending["logs"].append(decoded.message)
             elif topic == FRAME_TOPIC:
@@ -148,60 +160,48 @@ def _frame_result(record: dict[str, Any], pending: dict[str, Any], types: dict[s
     msg, log_time, topic = pending["cloud"]
     cloud = cloud_from_ros(msg, where=f"{where}:{topic}")
     frame = decode_cloud(cloud, index=int(record["index"]), where=f"{where}:{topic}", fallback_stamp_ns=log_time)
-    stage, obj = _point_fields(cloud, frame, where=where)
-    how = record["membership"]
-
-    def per_point(name: str, from_cloud: Callable[[], np.ndarray]) -> np.ndarray | None:
-        v = how.get(name)
-        if v is None:
-            return None
-        return from_cloud() if v == "cloud" else decode_array(v)
-
-    foreground = per_point("foreground", lambda: (stage & FOREGROUND) != 0)
-    roi_index = per_point("roi_index", lambda: np.flatnonzero(stage & IN_ROI).astype(np.int32))
-    records: dict[str, Any] = {}
-    for attr, present in record["records"].items():
-        if not present:
-            continue
-        if attr not in pending:
-            raise CorruptInputError(where, f"frame record lists {attr} but its message is missing")
-        override = {}
-        field = _POINT_FIELD.get(pending[attr].get("_type", "")) if attr == "objects" else None
-        if field is not None:
-            if how.get(field) == "cloud" and roi_index is None:
-                raise CorruptInputError(where, "object ids are in the cloud but the ROI membership is not")
-            override[field] = per_point(field, lambda: obj[roi_index].astype(np.int32))
-            if field == "labels":  # Clusters: point_index follows from the labels
-                rule = how.get("point_index")
-                if rule is None or override["labels"] is None:
-                    raise CorruptInputError(where, "clusters without their per-point labels / point_index")
-                override["point_index"] = derived_point_index(override["labels"]) if rule == "labels" else decode_array(rule)
-        records[attr] = decode_record(pending[attr], types, **override)
+    stage, obj = point_fields(cloud, frame, where=where)
+    listed = {name for name, present in record["records"].items() if present}
+    kind = "svm" if _SVM_TOPICS & pending.keys() else "voting"
+    messages: dict[RecordChannel, dict[str, Any]] = {}
+    for name, channel in FRAME_RECORDS[kind]:
+        if name in listed:
+            if channel is None or channel.topic not in pending:
+                raise CorruptInputError(where, f"frame record lists {name} but its message is missing")
+            messages[channel] = pending[channel.topic]
+    tracks = messages.pop(TRACKS, None)
+    # Stage records when the method had the floor; none while it waited for it.
+    records = _records(kind, messages, record, stage, obj, types, where=where) if messages else None
     if len(pending["logs"]) != int(record["warnings"]):
         raise CorruptInputError(where, f"frame record says {record['warnings']} warning(s), found {len(pending['logs'])}")
     ffs = record["floor_from_sensor"]
     return FrameResult(
-        frame=frame, learning=bool(record["learning"]), foreground=foreground, roi_index=roi_index,
+        frame=frame, method=kind if records is not None else "voting", records=records,  # type: ignore[arg-type]
+        tracks=decode_record(tracks, types) if tracks is not None else types["Tracks"].empty(),
         floor_from_sensor=None if ffs is None else decode_array(ffs),
         stages=tuple(StageStats(s["name"], float(s["ms"]), int(s["output_bytes"])) for s in record["stages"]),
-        warnings=tuple(pending["logs"]), **records,
+        warnings=tuple(pending["logs"]),
     )
 
 
-def _point_fields(cloud: Any, frame: Any, *, where: str) -> tuple[np.ndarray, np.ndarray]:
-    """The `stage` and `object` values of the frame's points (no-return pixels skipped, as decode does)."""
-    dtype = structured_dtype(cloud.fields, cloud.point_step, bigendian=cloud.is_bigendian, where=where)
-    if STAGE_FIELD not in dtype.names or OBJECT_FIELD not in dtype.names:
-        raise CorruptInputError(where, f"the cloud has no {STAGE_FIELD}/{OBJECT_FIELD} fields")
-    if cloud.row_step != cloud.width * cloud.point_step:
-        raise CorruptInputError(where, "padded cloud rows: not written by rrtrack")
-    points = np.frombuffer(cloud.data, np.uint8).view(dtype)
-    if frame.is_organized:
-        idx: Any = frame.row.astype(np.int64) * cloud.width + frame.col.astype(np.int64)
-    else:  # decode drops no-return points: the same rule here
-        xyz = np.stack([points[c].astype(np.float32) for c in "xyz"], axis=1)
-        with np.errstate(invalid="ignore", over="ignore"):
-            r2 = np.einsum("ij,ij->i", xyz, xyz)
-        valid = np.isfinite(r2) & (r2 > 0.0)
-        idx = slice(None) if valid.all() else np.flatnonzero(valid)
-    return np.asarray(points[STAGE_FIELD][idx], np.uint8), np.asarray(points[OBJECT_FIELD][idx], np.int16)
+def _records(kind: str, messages: dict[RecordChannel, dict[str, Any]], record: dict[str, Any], stage: np.ndarray,
+             obj: np.ndarray, types: dict[str, type], *, where: str) -> VotingRecords | SvmRecords:
+    """The frame's typed records: every record of its kind, the per-point ones from the membership."""
+    points = decode_membership(record["membership"], kind, stage, obj, where=where)
+    fields = {}
+    for name, channel in FRAME_RECORDS[kind]:
+        if channel is None or channel is TRACKS:
+            continue
+        if channel not in messages:
+            raise CorruptInputError(where, f"frame record lacks {name}, which {kind} records always have")
+        fields[channel.field] = decode_record(messages[channel], types, **(points.objects if channel.per_point else {}))
+    if kind == "svm":
+        return SvmRecords(kept=_required(points.roi_index, "kept", where), **fields)
+    return VotingRecords(background_learning=bool(record["learning"]), foreground=points.foreground,
+                         roi_index=_required(points.roi_index, "roi_index", where), **fields)
+
+
+def _required(array: np.ndarray | None, name: str, where: str) -> np.ndarray:
+    if array is None:
+        raise CorruptInputError(where, f"the frame's records have no {name}")
+    return array

@@ -12,6 +12,19 @@ import numpy as np
 
 
 @dataclass(frozen=True, slots=True)
+class SensorParams:
+    """The `[sensor]` section: which preset, the mount height and the ranges searched."""
+
+    # "auto": picked from the first frame (rows / rings); or a name of rrtrack.sensors.PRESETS.
+    preset: str = "auto"
+    # 0 = estimate the sensor height from the floor plane (by design: estimated, not assumed).
+    height_m: float = 0.0
+    min_range_m: float = 0.3
+    # The voting method is meant for rooms; farther returns are not searched for people.
+    max_range_m: float = 12.0
+
+
+@dataclass(frozen=True, slots=True)
 class SensorModel:
     """Geometry of a spinning multi-beam LiDAR.
 

@@ -8,8 +8,20 @@ over the raw scan without copying it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Literal, get_args
 
 import numpy as np
+
+if TYPE_CHECKING:  # the stage records live beside their stages; these names are for the types only
+    from rrtrack.stages.classify import Votes
+    from rrtrack.stages.clustering import Clusters
+    from rrtrack.stages.roi import Rois
+    from rrtrack.stages.segments import Objects
+    from rrtrack.stages.svm import SvmDecisions
+    from rrtrack.stages.voxels import Voxels
+    from rrtrack.tracking.experts import LearnerStep
+    from rrtrack.tracking.tracker import Association
+    from rrtrack.tracking.ukf import ClusterAssociation
 
 
 def _check_rows(name: str, array: np.ndarray | None, n: int, dtype: type, ndim: int = 1) -> None:
@@ -99,8 +111,11 @@ class Frame:
 class Boxes:
     """Axis-aligned 3D boxes (ROIs, voxels, objects, tracks all use this shape).
 
+    The frame is the producer's: the voting stages' ROIs, voxels and objects are in the floor
+    frame (`FrameResult.floor_from_sensor`), the online SVM's clusters in the sensor frame.
+
     Attributes:
-        centers: float32 (M, 3), metres, sensor frame.
+        centers: float32 (M, 3), metres.
         sizes: float32 (M, 3), length (x), width (y), height (z), metres.
     """
 
@@ -124,6 +139,14 @@ class Boxes:
 
     def __getitem__(self, index: np.ndarray | slice) -> Boxes:
         return Boxes(self.centers[index], self.sizes[index])
+
+
+#: Bytes of one point as a stage's output would be published (x y z intensity, float32): the
+#: unit of `StageStats.output_bytes` for point outputs (the voting paper's Table 4).
+POINT_BYTES = 16
+#: Bytes of one box record as a stage's output would be published (centre and size, 6 float32,
+#: plus id and label).
+BOX_BYTES = 40
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -166,38 +189,114 @@ class Tracks:
         return cls(np.zeros(0, np.int32), z3, z3, np.zeros((0, 2), np.float32), np.zeros(0, np.int32), np.zeros(0, np.float32))
 
 
+Method = Literal["voting", "svm", "hybrid"]
+#: The method names, in the order the CLI lists them (`rrtrack.methods.METHODS` builds them).
+METHOD_NAMES: tuple[str, ...] = get_args(Method)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class VotingRecords:
+    """What the voting stages made of one frame (voting paper Fig. 3); also the hybrid's.
+
+    Point-level records index into the frame's points, so any stage is drawn over the raw scan.
+    The stage records are in the floor frame.
+
+    Attributes:
+        background_learning: True while the background model is still being learned.
+        foreground: bool (N,) points the background model does not explain; None while learning.
+        roi_index: int32 (K,) frame points that went into voxelisation.
+        rois: motion and predicted ROIs (`stages.roi.Rois`).
+        voxels: the voxels of the ROI points (`stages.voxels.Voxels`).
+        objects: chained supervoxels (`stages.segments.Objects`; `point_object` indexes `roi_index`).
+        votes: the shape / normals / shade votes and their numbers (`stages.classify.Votes`).
+        association: what the tracker did with each object (`tracking.tracker.Association`).
+    """
+
+    kind: ClassVar[str] = "voting"
+    background_learning: bool
+    foreground: np.ndarray | None
+    roi_index: np.ndarray
+    rois: Rois
+    voxels: Voxels
+    objects: Objects
+    votes: Votes
+    association: Association
+
+    def __post_init__(self) -> None:
+        _check_rows("roi_index", self.roi_index, self.roi_index.shape[0], np.int32)
+        if self.foreground is not None and self.foreground.dtype != bool:
+            raise TypeError(f"foreground: dtype {self.foreground.dtype}, expected bool")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SvmRecords:
+    """What the online-SVM stages made of one frame (Yan et al. 2017, Fig. 2).
+
+    Attributes:
+        kept: int32 (K,) frame points in the height band, the points the clusters index into.
+        clusters: the adaptive clusters (`stages.clustering.Clusters`, sensor frame).
+        decisions: P(person) of each cluster (`stages.svm.SvmDecisions`).
+        association: what the UKF tracker did with each cluster (`tracking.ukf.ClusterAssociation`).
+        learning: the P-N experts' step of this frame (`tracking.experts.LearnerStep`).
+    """
+
+    kind: ClassVar[str] = "svm"
+    kept: np.ndarray
+    clusters: Clusters
+    decisions: SvmDecisions
+    association: ClusterAssociation
+    learning: LearnerStep
+
+    def __post_init__(self) -> None:
+        _check_rows("kept", self.kept, self.kept.shape[0], np.int32)
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class FrameResult:
-    """Everything the pipeline produced for one frame, stage by stage.
+    """Everything a method produced for one frame, stage by stage.
 
-    Sinks read only this object, so stages never need to know about output. Point-level
-    records index into `frame` (`roi_index`), so any stage can be drawn over the raw scan.
+    Sinks read only this object, so stages never need to know about output. `method` says which
+    method made it and `records` carries that method's typed records (`VotingRecords` for
+    voting and hybrid, `SvmRecords` for svm); a sink picks its view by `records.kind`, never by
+    guessing. `records` is None while the method waits for the floor (no stage has run yet).
 
     Attributes:
         frame: the input.
-        learning: True while the background model is still being learned.
-        foreground: bool (N,) points the background model does not explain (None while learning).
-        roi_index: int32 (K,) frame points that went into voxelisation.
-        rois, voxels, objects, votes, association: the stage records (see their modules).
+        method: "voting", "svm" or "hybrid".
+        records: the method's stage records, or None before the floor is known.
         tracks: the reported people.
-        floor_from_sensor: float64 (4, 4) transform of the stage records' floor frame.
+        floor_from_sensor: float64 (4, 4) transform of the stage records' floor frame (None
+            before the floor is known).
         stages: per-stage wall time and output size.
         warnings: things a user should know about this frame.
-        learner: the online-SVM method's learning step of this frame (expert decisions,
-            retraining; `tracking.experts.LearnerStep`), None for the voting method.
     """
 
     frame: Frame
-    learning: bool = False
-    foreground: np.ndarray | None = None
-    roi_index: np.ndarray | None = None
-    rois: object | None = None
-    voxels: object | None = None
-    objects: object | None = None
-    votes: object | None = None
-    association: object | None = None
+    method: Method
+    records: VotingRecords | SvmRecords | None = None
     tracks: Tracks = field(default_factory=Tracks.empty)
     floor_from_sensor: np.ndarray | None = None
     stages: tuple[StageStats, ...] = ()
     warnings: tuple[str, ...] = ()
-    learner: object | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHOD_NAMES:
+            raise ValueError(f"method must be voting, svm or hybrid, not {self.method!r}")
+        rec = self.records
+        if isinstance(rec, VotingRecords) and rec.foreground is not None and rec.foreground.shape != (len(self.frame),):
+            raise ValueError(f"foreground: shape {rec.foreground.shape}, expected ({len(self.frame)},)")
+
+    @property
+    def voting(self) -> VotingRecords | None:
+        """The voting records (voting and hybrid methods), None otherwise."""
+        return self.records if isinstance(self.records, VotingRecords) else None
+
+    @property
+    def svm(self) -> SvmRecords | None:
+        """The online-SVM records, None otherwise."""
+        return self.records if isinstance(self.records, SvmRecords) else None
+
+    @property
+    def background_learning(self) -> bool:
+        """The frame is one of the voting method's background-learning scans."""
+        return isinstance(self.records, VotingRecords) and self.records.background_learning

@@ -186,8 +186,10 @@ def rrd_digest(path: Path) -> str:
                 h.update(per_col[c][r])
             frame = timelines.get("frame", [-1] * n)[r]
             rows.append((entity, 0 if chunk.is_static else 1, -1 if frame is None else frame, h.digest()))
-    # A stable sort: within one entity and frame the rows stay in the order they were logged.
-    rows.sort(key=lambda x: (x[0], x[1], x[2]))
+    # A stable sort: within one entity and frame the rows stay in the order they were logged --
+    # except static rows, which Rerun may write in either order (two static chunks at `world`
+    # were seen swapped between runs): those are ordered by their content.
+    rows.sort(key=lambda x: (x[0], x[1], x[2], x[3] if x[1] == 0 else b""))
     total = hashlib.sha256()
     for entity, _, _, d in rows:
         total.update(entity.encode() + d)

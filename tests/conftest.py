@@ -52,18 +52,27 @@ def unorganized_frame(rng: np.random.Generator, *, n: int = 500, index: int = 0,
     )
 
 
-def assert_same_frame(a: Frame, b: Frame, *, atol: float = 0.0) -> None:
-    """Points and every optional attribute agree (time to 1 us, since encodings round it)."""
+def assert_same_frame(a: Frame, b: Frame, *, atol: float = 0.0, absent_in_b: tuple[str, ...] = ()) -> None:
+    """Points and every optional attribute agree, presence included (time to 1 us, since encodings round it).
+
+    `absent_in_b` names attributes `a` has and `b` must lack (a format that cannot carry them);
+    the caller says why in a comment. Anything else missing on one side only is a failure.
+    """
+    optional = ("intensity", "ring", "row", "col", "point_time_s")
+    unknown = set(absent_in_b) - set(optional)
+    assert not unknown, f"absent_in_b names no optional attribute: {sorted(unknown)}"
     np.testing.assert_allclose(a.points_xyz, b.points_xyz, atol=atol)
     assert a.stamp_ns == b.stamp_ns
     assert a.shape == b.shape
-    for name in ("intensity", "ring", "row", "col"):
+    for name in optional:
         x, y = getattr(a, name), getattr(b, name)
-        assert (x is None) == (y is None), name
+        if name in absent_in_b:
+            assert x is not None and y is None, f"{name}: expected present in a and absent in b"
+            continue
+        assert (x is None) == (y is None), f"{name}: present in {'a' if x is not None else 'b'} only"
         if x is not None:
-            np.testing.assert_allclose(x, y, atol=atol, err_msg=name)
-    if a.point_time_s is not None and b.point_time_s is not None:
-        np.testing.assert_allclose(a.point_time_s, b.point_time_s, atol=1e-6)
+            tol = 1e-6 if name == "point_time_s" else atol
+            np.testing.assert_allclose(x, y, atol=tol, err_msg=name)
 
 
 @pytest.fixture

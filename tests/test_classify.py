@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from rrtrack.kernels.image import scatter_min
-from rrtrack.stages.classify import ABSTAIN, BACKGROUND, PERSON, NormalsModel, SensorView, ShadeModel, ShapeModel, classify
+from rrtrack.stages.classify import ABSTAIN, BACKGROUND, PERSON, NormalsParams, SensorView, ShadeParams, ShapeParams, classify
 from rrtrack.stages.segments import segment
 from rrtrack.stages.voxels import voxelize
 
@@ -66,7 +66,7 @@ def _classify_scene(shapes: list, keep_xy: tuple[float, float, float, float], rn
                    intensity_sigmas=3, intensity_floor=1, split_min_major_m=0.7)
     view = SensorView(HEIGHT_M, float(ELEV.max()), float(ELEV.min()))
     votes = classify(objs, vox, p, point_range_m=rng_m[roi], point_row=rows[roi], point_col=cols[roi], range_image_m=image,
-                     view=view, shape_model=ShapeModel(), normals_model=NormalsModel(), shade_model=ShadeModel())
+                     view=view, shape_params=ShapeParams(), normals_params=NormalsParams(), shade_params=ShadeParams())
     return objs, votes
 
 
@@ -96,7 +96,7 @@ def test_wall_panel_is_background(rng: np.random.Generator) -> None:
     objs, votes = _classify_scene([panel], (2.0, 4.0, -1.0, 1.0), rng)
     assert len(objs) == 1
     assert votes.normals[0] == BACKGROUND
-    assert votes.wall_share[0] > NormalsModel().wall_share and votes.thickness_m[0] < NormalsModel().wall_thickness_m
+    assert votes.wall_share[0] > NormalsParams().wall_share and votes.thickness_m[0] < NormalsParams().wall_thickness_m
     assert not bool(votes.label[0])
 
 
@@ -106,7 +106,7 @@ def test_cabinet_corner_is_background(rng: np.random.Generator) -> None:
     box = lambda d: _hit_box(d, np.array([3.0, 0.3, -HEIGHT_M]), np.array([3.5, 0.9, 0.6]))  # noqa: E731
     objs, votes = _classify_scene([box], (2.5, 4.0, 0.0, 1.2), rng)
     assert len(objs) == 1
-    assert votes.box_share[0] > NormalsModel().box_share
+    assert votes.box_share[0] > NormalsParams().box_share
     assert votes.normals[0] == BACKGROUND and not bool(votes.label[0])
 
 
@@ -117,7 +117,7 @@ def test_person_half_hidden_behind_a_box_is_judged_on_completed_shape(rng: np.ra
     assert len(objs) == 1
     assert votes.bottom_m[0] > 0.5  # legs hidden
     assert votes.shape[0] == BACKGROUND and "bottom" in votes.reasons[0]
-    assert votes.hidden_below_share[0] >= ShadeModel().min_below_share
+    assert votes.hidden_below_share[0] >= ShadeParams().min_below_share
     assert votes.shade[0] == PERSON and votes.completed_bottom_m[0] == 0.0
     assert votes.normals[0] == PERSON and bool(votes.label[0])
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from rrtrack.cli.main import main
-from rrtrack.sinks.rerun_sink import _rerun_binary
+from rrtrack.sinks.rerun import rerun_binary
 
 SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "case1_os1-32_0.7s.mcap"
 
@@ -35,7 +35,7 @@ def test_replay_of_the_archive_is_the_same_record(run_dir: Path, tmp_path: Path)
     """replay --save of run.mcap gives an .rrd that `rerun rrd compare` finds equal to run.rrd."""
     out = tmp_path / "replay.rrd"
     assert main(["replay", str(run_dir / "run.mcap"), "--save", str(out), "--quiet"]) == 0
-    cmp = subprocess.run([str(_rerun_binary()), "rrd", "compare", str(run_dir / "run.rrd"), str(out)], capture_output=True, text=True)
+    cmp = subprocess.run([str(rerun_binary()), "rrd", "compare", str(run_dir / "run.rrd"), str(out)], capture_output=True, text=True)
     assert cmp.returncode == 0, cmp.stderr[-2000:]
 
 
@@ -45,11 +45,34 @@ def test_archive_is_a_valid_input(run_dir: Path, tmp_path: Path) -> None:
     assert (tmp_path / "tracks.csv").read_text() == (run_dir / "tracks.csv").read_text()
 
 
-def test_replay_of_a_raw_recording_runs_the_pipeline(tmp_path: Path) -> None:
-    """A sensor recording rrtrack did not write is run through the pipeline, then saved."""
-    out = tmp_path / "raw.rrd"
-    assert main(["replay", str(SAMPLE), "--save", str(out), "--quiet"]) == 0
-    assert out.stat().st_size > 100_000
+@pytest.mark.parametrize("method", ["voting", "svm", "hybrid"])
+def test_replay_of_a_raw_recording_runs_the_method(method: str, tmp_path: Path) -> None:
+    """replay --method M of a raw recording draws what `rrtrack run --method M` records; --frames A:B only those frames."""
+    from rerun.chunk import RrdReader
+
+    from behaviour_digest import frozen_stage_clock, rrd_digest
+
+    with frozen_stage_clock():  # stage times are the only values two runs may differ in
+        assert main(["run", str(SAMPLE), "-o", str(tmp_path / "run"), "--method", method, "--quiet", "--no-archive"]) == 0
+        assert main(["replay", str(SAMPLE), "--method", method, "--save", str(tmp_path / "all.rrd"), "--quiet"]) == 0
+        assert main(["run", str(SAMPLE), "-o", str(tmp_path / "part"), "--method", method, "--frames", "2:5", "--quiet",
+                     "--no-archive"]) == 0
+        assert main(["replay", str(SAMPLE), "--method", method, "--frames", "2:5", "--save", str(tmp_path / "part.rrd"),
+                     "--quiet"]) == 0
+    assert rrd_digest(tmp_path / "all.rrd") == rrd_digest(tmp_path / "run" / "run.rrd")
+    assert rrd_digest(tmp_path / "part.rrd") == rrd_digest(tmp_path / "part" / "run.rrd")
+    frames = {v for chunk in RrdReader(tmp_path / "part.rrd").stream() if "frame" in chunk.timeline_names
+              for v in chunk.to_record_batch().column("frame").to_pylist()}
+    assert frames == {2, 3, 4}
+    views = {chunk.entity_path for chunk in RrdReader(tmp_path / "all.rrd").stream()}
+    assert ("/world/sensor/clusters" in views) == (method == "svm")
+    assert method == "svm" or "/world/objects" in views
+
+
+def test_replay_refuses_a_bad_frame_range(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--frames 5:2 ends in exit 1 and one line naming the option, before anything opens."""
+    assert main(["replay", str(SAMPLE), "--frames", "5:2", "--save", str(tmp_path / "x.rrd")]) == 1
+    assert "--frames" in capsys.readouterr().err and not (tmp_path / "x.rrd").exists()
 
 
 def test_replay_of_an_rrd_with_save_copies_it(run_dir: Path, tmp_path: Path) -> None:
@@ -122,7 +145,7 @@ def test_svm_replay_of_the_archive_is_the_same_record(svm_run_dir: Path, tmp_pat
     assert {"clusters", "learning"} <= set(summary["bandwidth"]) and "voxels" not in summary["bandwidth"]
     out = tmp_path / "replay.rrd"
     assert main(["replay", str(svm_run_dir / "run.mcap"), "--save", str(out), "--quiet"]) == 0
-    cmp = subprocess.run([str(_rerun_binary()), "rrd", "compare", str(svm_run_dir / "run.rrd"), str(out)],
+    cmp = subprocess.run([str(rerun_binary()), "rrd", "compare", str(svm_run_dir / "run.rrd"), str(out)],
                          capture_output=True, text=True)
     assert cmp.returncode == 0, cmp.stderr[-2000:]
     # The comparison is not vacuous: the record holds the learning series and the clusters.

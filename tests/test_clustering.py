@@ -267,7 +267,7 @@ def test_kernel_rejects_bad_input() -> None:
 
 def test_vlp16_rings_reproduce_the_reference_table() -> None:
     """Θ = 2°: radii 2, 5, 8, ... 40 m (widths 2,3,3,3,3,3,3,2,3,...) and tolerance 0.1·(i+1) m,
-    which is eq. 4 at each outer radius rounded up to 0.1 m (REFERENCE.md, online SVM method)."""
+    which is eq. 4 at each outer radius rounded up to 0.1 m (the external repository LCAS/online_learning)."""
     edges, tol = ring_tolerances(VLP16)
     assert math.isclose(VLP16.vertical_step_rad, math.radians(2.0), rel_tol=1e-9)
     np.testing.assert_array_equal(np.diff(np.concatenate([[0.0], edges])), [2, 3, 3, 3, 3, 3, 3, 2, 3, 3, 3, 3, 3, 3])

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared_data
 
 from rrtrack.errors import CorruptInputError, EmptyInputError, InputNotFoundError, UnknownFormatError
 from rrtrack.eval.groundtruth import (
@@ -23,6 +22,8 @@ from rrtrack.eval.groundtruth import (
 from rrtrack.eval.match import score
 from rrtrack.io.write import CloudMcapWriter
 from rrtrack.sim.groundtruth import FrameTruth, PersonTruth, json_payload, write_truth_csv
+
+from conftest import shared_data
 
 STAMP0 = 1_700_000_000_000_000_000
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared_data
 
 from rrtrack.errors import CorruptInputError
 from rrtrack.eval.kitti import (
@@ -19,6 +18,8 @@ from rrtrack.eval.kitti import (
     track_detections,
     up_xy_to_camera_xz,
 )
+
+from conftest import shared_data
 
 
 def test_camera_and_z_up_frames_round_trip() -> None:

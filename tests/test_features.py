@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -209,15 +207,23 @@ def test_bad_inputs_raise() -> None:
         features_for_clusters(pts, np.zeros(3, np.float32), idx, np.array([0, 4], np.int64))
 
 
-def test_frame_of_twenty_clusters_is_fast() -> None:
-    """20 clusters of up to 600 points from a 120k-point frame take well under 1 ms (after compile)."""
+def test_frame_of_twenty_clusters_reads_only_their_points() -> None:
+    """20 clusters of a 120k-point frame: only their points are read (the rest NaN changes nothing), inputs untouched.
+
+    Cost per cluster point rather than per frame point is what keeps the stage cheap; its speed
+    is measured in benchmarks/, not asserted here.
+    """
     rng = np.random.default_rng(7)
     sizes = rng.integers(50, 600, 20).tolist()
     pts, inten, index, offsets = random_frame(rng, sizes, n_points=120_000)
-    features_for_clusters(pts, inten, index, offsets)  # compile / load the cached kernel
-    runs = 50
-    t0 = time.perf_counter()
-    for _ in range(runs):
-        features_for_clusters(pts, inten, index, offsets)
-    per_frame_s = (time.perf_counter() - t0) / runs
-    assert per_frame_s < 1e-3
+    want = features_for_clusters(pts[index], inten[index], np.arange(index.size, dtype=np.int32), offsets)
+    others = np.ones(len(pts), bool)
+    others[index] = False
+    pts[others] = np.nan
+    inten[others] = np.nan
+    inputs = (pts.copy(), inten.copy(), index.copy(), offsets.copy())
+    got = features_for_clusters(pts, inten, index, offsets)
+    assert got.shape == (20, 61) and np.isfinite(got).all()
+    np.testing.assert_array_equal(got, want)
+    for before, after in zip(inputs, (pts, inten, index, offsets), strict=True):
+        np.testing.assert_array_equal(before, after)

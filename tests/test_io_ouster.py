@@ -408,8 +408,8 @@ def test_run_on_osf_does_not_hang_in_a_forked_decoder(sdk: ModuleType, tmp_path:
     import sys
 
     osf = _capture(OS1_128 + ".osf")
-    code = ("from pathlib import Path; from rrtrack.cli.run_cmd import run_pipeline; "
-            f"print(run_pipeline({str(osf)!r}, Path({str(tmp_path / 'out')!r}), quiet=True)['frames'])")
+    code = ("from pathlib import Path; from rrtrack.runner import run; "
+            f"print(run({str(osf)!r}, Path({str(tmp_path / 'out')!r}), quiet=True)['frames'])")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip().splitlines()[-1] == "3"

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from rrtrack.errors import CorruptInputError, EmptyInputError, MalformedCloudError, TopicError
-from rrtrack.io import open_source
-from rrtrack.io import pcd
+from rrtrack.io import open_source, pcd
 from rrtrack.io.pcd import (
     PcdReader,
     lzf_decompress,

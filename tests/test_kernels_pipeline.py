@@ -24,7 +24,6 @@ def twin_nearer(row, col, rng, model, margin, k):  # type: ignore[no-untyped-def
 
 
 def twin_chain(keys, span_z, imean=None, isd=None, sig=3.0):  # type: ignore[no-untyped-def]
-    v = keys.shape[0]
     d = np.abs(keys[:, None, :] - keys[None, :, :])
     adj = (d[:, :, 0] <= 1) & (d[:, :, 1] <= 1) & ((d[:, :, 2] <= span_z[:, None]) | (d[:, :, 2] <= span_z[None, :]))
     if imean is not None:

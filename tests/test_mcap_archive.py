@@ -16,18 +16,18 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
 from rrtrack import config
-from rrtrack.cli.run_cmd import run_pipeline
+from rrtrack.archive.codec import decode_array, encode_array, pack_array
+from rrtrack.archive.format import FOREGROUND, FRAME_TOPIC, IN_ROI, LOG_TOPIC, ON_PERSON
 from rrtrack.errors import CorruptInputError, InputWarning, TopicError
 from rrtrack.io import open_source
-from rrtrack.pipeline import Pipeline
+from rrtrack.methods import make_method
 from rrtrack.replay import is_archive, read_archive
+from rrtrack.runner import run
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.record import write_recording
 from rrtrack.sim.sensors import os1_32
-from rrtrack.sinks.mcap_archive import (
-    FOREGROUND, FRAME_TOPIC, IN_ROI, LOG_TOPIC, ON_PERSON, McapArchiveSink, decode_array, encode_array, pack_array,
-)
-from rrtrack.types import Frame, FrameResult, StageStats, Tracks
+from rrtrack.sinks.archive import McapArchiveSink
+from rrtrack.types import Boxes, Frame, FrameResult, StageStats, SvmRecords, Tracks, VotingRecords
 
 TOPIC = os1_32().topic
 FRAMES = 40  # case4, 4 s at 10 Hz
@@ -61,8 +61,8 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def live(recording: Path) -> list[FrameResult]:
-    pipeline = Pipeline(config.load())
-    return [pipeline.process(f) for f in open_source(recording).frames()]
+    method = make_method("voting", config.load())
+    return [method.process(f) for f in open_source(recording).frames()]
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def test_replay_equals_live_field_by_field(archive: tuple[Path, McapArchiveSink]
     for a, b in zip(live, back):
         assert_same(a, b, f"frame {a.frame.index}")
     # The run exercised what the archive must carry: learning scans, foreground, people, warnings.
-    assert sum(r.foreground is None for r in back) == 4 and sum(len(r.tracks) > 0 for r in back) >= 30
+    assert sum(r.voting.foreground is None for r in back) == 4 and sum(len(r.tracks) > 0 for r in back) >= 30
     assert [w for r in back for w in r.warnings] == ["background learned from 4 scans"]
 
 
@@ -91,7 +91,7 @@ def test_stage_bits_of_the_cloud(archive: tuple[Path, McapArchiveSink], live: li
 
     from rrtrack.io.pointcloud2 import cloud_from_ros, decode_cloud, structured_dtype
 
-    r = live[20]
+    r = live[20].voting
     with open(archive[0], "rb") as f:
         decoded = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=[TOPIC])
         msg = [m.decoded_message for _, m in zip(range(21), decoded)][20]
@@ -119,8 +119,8 @@ def test_archive_is_a_valid_rrtrack_input(archive: tuple[Path, McapArchiveSink],
     assert len(again) == len(original) == FRAMES
     for a, b in zip(original, again):
         assert_same(a, b, f"frame {a.index}")
-    s1 = run_pipeline(str(recording), tmp_path / "orig", quiet=True, prefetch_depth=0)
-    s2 = run_pipeline(str(archive[0]), tmp_path / "arch", quiet=True, prefetch_depth=0)
+    s1 = run(str(recording), tmp_path / "orig", quiet=True, prefetch_depth=0)
+    s2 = run(str(archive[0]), tmp_path / "arch", quiet=True, prefetch_depth=0)
     csv1, csv2 = (tmp_path / "orig" / "tracks.csv").read_text(), (tmp_path / "arch" / "tracks.csv").read_text()
     assert csv1 == csv2 and csv1.count("\n") > 60
     assert s1["frames"] == s2["frames"] == FRAMES and s1["tracks_total"] == s2["tracks_total"]
@@ -158,7 +158,7 @@ def test_foxglove_views_hold_the_boxes_and_the_transform(archive: tuple[Path, Mc
     """SceneUpdates have one cube per ROI, object and track (ids as text); the FrameTransform is floor_from_sensor."""
     from mcap_protobuf.decoder import DecoderFactory
 
-    from rrtrack.sinks.mcap_archive import quaternion_xyzw
+    from rrtrack.sinks.archive.scene import quaternion_xyzw
 
     topics = ["/rrtrack/scene/rois", "/rrtrack/scene/objects", "/rrtrack/scene/tracks", "/tf"]
     with open(archive[0], "rb") as f:
@@ -168,9 +168,9 @@ def test_foxglove_views_hold_the_boxes_and_the_transform(archive: tuple[Path, Mc
     assert all(len(v) == FRAMES for v in by_topic.values())
     for r, rois, objects, tracks, tf in zip(live, *by_topic.values()):
         motion, predicted = rois.entities
-        assert (len(motion.cubes), len(predicted.cubes)) == (len(r.rois.motion), len(r.rois.predicted))
+        assert (len(motion.cubes), len(predicted.cubes)) == (len(r.voting.rois.motion), len(r.voting.rois.predicted))
         assert motion.frame_id == "floor" and motion.timestamp.ToNanoseconds() == r.frame.stamp_ns
-        assert len(objects.entities[0].cubes) == len(r.objects)
+        assert len(objects.entities[0].cubes) == len(r.voting.objects)
         (ent,) = tracks.entities
         assert ent.frame_id == r.frame.frame_id and [t.text for t in ent.texts] == [f"id {i}" for i in r.tracks.ids]
         cubes = np.array([[c.pose.position.x, c.pose.position.y, c.pose.position.z] for c in ent.cubes]).reshape(-1, 3)
@@ -195,7 +195,7 @@ def _rerun() -> str:
     exe = Path(sys.executable).with_name("rerun")
     found = str(exe) if exe.exists() else shutil.which("rerun")
     if found is None:
-        pytest.skip("rerun CLI not installed")
+        pytest.fail("rerun CLI not found beside the interpreter or on PATH; it ships with rerun-sdk, a core dependency")
     return found
 
 
@@ -275,12 +275,12 @@ _CHILD = """
 import sys, time
 from rrtrack import config
 from rrtrack.io import open_source
-from rrtrack.pipeline import Pipeline
-from rrtrack.sinks.mcap_archive import McapArchiveSink
-pipeline = Pipeline(config.load())
+from rrtrack.methods import make_method
+from rrtrack.sinks.archive import McapArchiveSink
+method = make_method("voting", config.load())
 with McapArchiveSink(sys.argv[2], input_topic=sys.argv[3]) as sink:
     for frame in open_source(sys.argv[1]).frames():
-        sink.write(pipeline.process(frame))
+        sink.write(method.process(frame))
         print(frame.index + 1, flush=True)
         time.sleep(0.05)
 """
@@ -351,17 +351,29 @@ def _frame(n: int = 6, *, organized: bool = False) -> Frame:
 
 
 def test_sparse_and_unusual_results_round_trip(tmp_path: Path) -> None:
-    """A light learning frame (stage records None), an unsorted roi_index and NaN numbers come back as they went in."""
+    """A frame without records (no floor yet), an unsorted roi_index and NaN numbers come back as they went in."""
     from rrtrack.stages.classify import Votes
+    from rrtrack.stages.roi import Rois
+    from rrtrack.stages.segments import Objects
+    from rrtrack.stages.voxels import Voxels
     from rrtrack.tracking.tracker import Association
 
-    light = FrameResult(frame=_frame(organized=True), learning=True, stages=(StageStats("floor", 0.25, 0),), warnings=("a", "b"))
+    light = FrameResult(frame=_frame(organized=True), method="voting", records=None, stages=(StageStats("floor", 0.25, 0),),
+                        warnings=("a", "b"))
     f = np.float32
     votes = Votes(*(np.array(v, dt) for v, dt in [([1, 0], np.int8), ([1, 1], np.int8), ([-1, 0], np.int8), ([True, False], bool)]),
                   *(np.array([np.nan, 1.5], f) for _ in range(5)), np.array([False, True]), np.array([True, False]),
                   *(np.array([np.inf, -0.0], f) for _ in range(7)), reasons=("", "top 0.7 m below 1.20"))
-    odd = FrameResult(frame=_frame(), foreground=np.array([1, 0, 1, 0, 0, 1], bool), roi_index=np.array([5, 0, 2], np.int32),
-                      votes=votes, association=Association(np.array([3, -1], np.int32), np.zeros(2, bool), np.array([True, False])),
+    z3 = np.zeros((0, 3), f)
+    voxels = Voxels(np.zeros((0, 3), np.int32), np.zeros(0, np.int32), z3, z3, z3, z3, np.zeros(0, bool), None, None,
+                    np.full(3, -1, np.int32))
+    objects = Objects(np.zeros(0, np.int32), np.array([1, -1, 0], np.int32), np.zeros((2, 3), f), np.ones((2, 3), f),
+                      np.full((2, 3), 0.5, f), np.array([1, 1], np.int32), np.zeros(2, np.int32), np.ones(2, f), np.ones(2, f),
+                      np.zeros(2, f), np.array([2.0, np.nan], f), np.zeros((2, 3, 3), f))
+    odd = FrameResult(frame=_frame(), method="voting", records=VotingRecords(
+        background_learning=False, foreground=np.array([1, 0, 1, 0, 0, 1], bool), roi_index=np.array([5, 0, 2], np.int32),
+        rois=Rois(Boxes.empty(), Boxes(np.ones((1, 3), f), np.ones((1, 3), f)), np.zeros(0, np.int32)), voxels=voxels,
+        objects=objects, votes=votes, association=Association(np.array([3, -1], np.int32), np.zeros(2, bool), np.array([True, False]))),
                       tracks=Tracks(np.array([9], np.int32), np.ones((1, 3), f), np.ones((1, 3), f), np.zeros((1, 2), f),
                                     np.zeros(1, np.int32), np.ones(1, f), (np.zeros((0, 3), f),)),
                       floor_from_sensor=np.eye(4))
@@ -373,7 +385,8 @@ def test_sparse_and_unusual_results_round_trip(tmp_path: Path) -> None:
     assert len(back) == 2
     assert_same(light, back[0])
     assert_same(odd, back[1])
-    assert back[0].foreground is None and back[0].voxels is None and back[1].roi_index.tolist() == [5, 0, 2]
+    assert back[0].records is None and back[1].voting.roi_index.tolist() == [5, 0, 2]
+    assert back[1].voting.objects.point_object.tolist() == [1, -1, 0]  # packed with the unsorted roi_index
 
 
 def test_array_codec_is_exact_and_compact() -> None:
@@ -418,7 +431,7 @@ def test_mcap_without_writer_flush_still_closes_every_frame(
     live: list[FrameResult], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """With an mcap whose Writer has no flush() (< 1.6), every message is its own chunk: 3 frames round-trip, a cut keeps 2."""
-    import rrtrack.sinks.mcap_archive as archive_mod
+    import rrtrack.sinks.archive.writer as archive_mod
 
     class OldWriter(archive_mod.Writer):  # type: ignore[misc, valid-type]
         flush = None
@@ -443,7 +456,7 @@ def test_mcap_without_writer_flush_still_closes_every_frame(
 def test_replayed_archive_gives_the_live_rrd(archive: tuple[Path, McapArchiveSink], live: list[FrameResult], tmp_path: Path) -> None:
     """The Rerun sink fed the replayed archive writes the live run's .rrd (`rerun rrd compare` 0); one changed frame is caught."""
     rerun = _rerun()
-    from rrtrack.sinks.rerun_sink import RerunSink
+    from rrtrack.sinks.rerun import RerunSink
 
     def record(results: list[FrameResult], name: str) -> Path:
         path = tmp_path / name
@@ -473,12 +486,10 @@ SVM_OVERRIDES = {"learning": {"round_positives": 2, "round_negatives": 2},
 
 @pytest.fixture(scope="module")
 def svm_live(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[FrameResult]]:
-    from rrtrack.pipeline_svm import SvmPipeline
-
     path = tmp_path_factory.mktemp("svm_archive") / "case1.mcap"
     write_recording(build_case("case1", os1_32(), seed=1, duration_s=4.0), path)
-    pipeline = SvmPipeline(config.load(overrides=SVM_OVERRIDES))
-    return path, [pipeline.process(f) for f in open_source(path).frames()]
+    method = make_method("svm", config.load(overrides=SVM_OVERRIDES))
+    return path, [method.process(f) for f in open_source(path).frames()]
 
 
 @pytest.fixture(scope="module")
@@ -493,9 +504,10 @@ def svm_archive(svm_live: tuple[Path, list[FrameResult]]) -> tuple[Path, McapArc
 def test_svm_replay_equals_live_field_by_field(svm_archive: tuple[Path, McapArchiveSink],
                                                svm_live: tuple[Path, list[FrameResult]]) -> None:
     """Clusters, SvmDecisions (NaN P), ClusterAssociation and LearnerStep (nested decisions, a retraining) come back exactly."""
-    from rrtrack.pipeline_svm import ClusterAssociation, SvmDecisions
     from rrtrack.stages.clustering import Clusters
+    from rrtrack.stages.svm import SvmDecisions
     from rrtrack.tracking.experts import LearnerStep, TrainingRound
+    from rrtrack.tracking.ukf import ClusterAssociation
 
     live = svm_live[1]
     back = list(read_archive(svm_archive[0]))
@@ -503,21 +515,21 @@ def test_svm_replay_equals_live_field_by_field(svm_archive: tuple[Path, McapArch
     for a, b in zip(live, back):
         assert_same(a, b, f"frame {a.frame.index}")
     r = back[20]
-    assert (type(r.objects), type(r.votes), type(r.association), type(r.learner)) == (
+    assert r.method == "svm" and r.voting is None
+    assert (type(r.svm.clusters), type(r.svm.decisions), type(r.svm.association), type(r.svm.learning)) == (
         Clusters, SvmDecisions, ClusterAssociation, LearnerStep)
-    assert r.rois is None and r.voxels is None and r.foreground is None
     # The run exercised what the archive must carry: unclassified clusters, tracks, expert verdicts, a retraining.
-    assert any(np.isnan(x.votes.probability).any() and np.isfinite(x.votes.probability).any() for x in back)
-    assert any(len(x.learner.decisions) for x in back) and sum(len(x.tracks) > 0 for x in back) > 20
+    assert any(np.isnan(x.svm.decisions.probability).any() and np.isfinite(x.svm.decisions.probability).any() for x in back)
+    assert any(len(x.svm.learning.decisions) for x in back) and sum(len(x.tracks) > 0 for x in back) > 20
     # the seed training on the first scan's record, then one retraining from the experts
-    assert [type(x.learner.training) for x in back if x.learner.training is not None] == [TrainingRound] * 2
-    assert back[0].learner.training is not None and back[0].learner.training.total_samples == 10
+    assert [type(x.svm.learning.training) for x in back if x.svm.learning.training is not None] == [TrainingRound] * 2
+    assert back[0].svm.learning.training is not None and back[0].svm.learning.training.total_samples == 10
 
 
 def test_svm_archive_channels_and_cloud_labels(svm_archive: tuple[Path, McapArchiveSink],
                                                svm_live: tuple[Path, list[FrameResult]]) -> None:
     """The svm records have their own channels (no ROI or voxel messages); cluster labels ride in the cloud's object field."""
-    from rrtrack.sinks.mcap_archive import CLUSTERS_TOPIC, LEARNING_TOPIC, membership
+    from rrtrack.archive.format import CLUSTERS_TOPIC, LEARNING_TOPIC, membership
 
     with open(svm_archive[0], "rb") as f:
         reader = make_reader(f)
@@ -535,9 +547,10 @@ def test_svm_archive_channels_and_cloud_labels(svm_archive: tuple[Path, McapArch
     r = svm_live[1][20]
     stage, obj, how = membership(r)
     assert how == {"foreground": None, "roi_index": "cloud", "labels": "cloud", "point_index": "labels"}
-    assert np.array_equal(obj[r.roi_index], r.objects.labels)
-    on = r.objects.labels >= 0
-    assert np.array_equal(np.flatnonzero(stage & ON_PERSON), np.sort(r.roi_index[on][r.association.person[r.objects.labels[on]]]))
+    s = r.svm
+    assert np.array_equal(obj[s.kept], s.clusters.labels) and np.array_equal(np.flatnonzero(stage & IN_ROI), s.kept)
+    on = s.clusters.labels >= 0
+    assert np.array_equal(np.flatnonzero(stage & ON_PERSON), np.sort(s.kept[on][s.association.person[s.clusters.labels[on]]]))
 
 
 def test_svm_bandwidth_per_stage(svm_archive: tuple[Path, McapArchiveSink]) -> None:
@@ -559,9 +572,10 @@ def test_voting_archive_has_no_svm_channels(archive: tuple[Path, McapArchiveSink
 
 def test_svm_unusual_clusters_round_trip(tmp_path: Path) -> None:
     """A point_index that does not follow from the labels is stored packed; no clusters and an untrained step come back too."""
-    from rrtrack.pipeline_svm import ClusterAssociation, SvmDecisions
     from rrtrack.stages.clustering import Clusters
+    from rrtrack.stages.svm import SvmDecisions
     from rrtrack.tracking.experts import ExpertDecision, LearnerStep, TrainingRound
+    from rrtrack.tracking.ukf import ClusterAssociation
 
     f = np.float32
     frame = _frame()
@@ -572,15 +586,16 @@ def test_svm_unusual_clusters_round_trip(tmp_path: Path) -> None:
                         np.array([True, False]), edges, tol)
     step = LearnerStep(5_000, (ExpertDecision(5_000, 4, "n_expert", 0, 3, 1),),
                        TrainingRound(2, 5_000, 0, 1, 0, 1, 0, 7, 8, 15), dropped=2, expired=1)
-    odd = FrameResult(frame=frame, roi_index=np.array([0, 2, 3, 5], np.int32), objects=clusters,
-                      votes=SvmDecisions(np.array([0.75, np.nan], f), np.array([True, False]), 0.5, True),
-                      association=ClusterAssociation(np.array([4, -1], np.int32), np.array([True, False]), np.array([0.5, np.nan], f)),
-                      floor_from_sensor=np.eye(4), learner=step)
-    empty = FrameResult(frame=dataclasses.replace(frame, index=8, stamp_ns=6_000), roi_index=np.zeros(0, np.int32),
-                        objects=Clusters.empty(0, edges, tol),
-                        votes=SvmDecisions(np.zeros(0, f), np.zeros(0, bool), 0.5, False),
-                        association=ClusterAssociation(np.zeros(0, np.int32), np.zeros(0, bool), np.zeros(0, f)),
-                        floor_from_sensor=np.eye(4), learner=LearnerStep(6_000, (), None, 0, 0))
+    odd = FrameResult(frame=frame, method="svm", records=SvmRecords(
+        kept=np.array([0, 2, 3, 5], np.int32), clusters=clusters,
+        decisions=SvmDecisions(np.array([0.75, np.nan], f), np.array([True, False]), 0.5, True),
+        association=ClusterAssociation(np.array([4, -1], np.int32), np.array([True, False]), np.array([0.5, np.nan], f)),
+        learning=step), floor_from_sensor=np.eye(4))
+    empty = FrameResult(frame=dataclasses.replace(frame, index=8, stamp_ns=6_000), method="svm", records=SvmRecords(
+        kept=np.zeros(0, np.int32), clusters=Clusters.empty(0, edges, tol),
+        decisions=SvmDecisions(np.zeros(0, f), np.zeros(0, bool), 0.5, False),
+        association=ClusterAssociation(np.zeros(0, np.int32), np.zeros(0, bool), np.zeros(0, f)),
+        learning=LearnerStep(6_000, (), None, 0, 0)), floor_from_sensor=np.eye(4))
     out = tmp_path / "svm_odd.mcap"
     for keep_input in (True, False):
         with McapArchiveSink(out, input_topic="/points", keep_input=keep_input) as sink:
@@ -591,7 +606,7 @@ def test_svm_unusual_clusters_round_trip(tmp_path: Path) -> None:
             assert len(back) == 2
             assert_same(odd, back[0])
             assert_same(empty, back[1])
-            assert back[0].objects.point_index.tolist() == [2, 0, 1]
+            assert back[0].svm.clusters.point_index.tolist() == [2, 0, 1]
         else:  # no cloud: the labels and the odd point_index go packed into the frame record
             import json
 

@@ -7,7 +7,7 @@ import pytest
 
 from rrtrack import config as config_mod
 from rrtrack.eval.match import DetectionScore
-from rrtrack.pipeline_svm import SvmPipeline, load_seed
+from rrtrack.methods.svm import SvmMethod, load_seed
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.sensors import os1_32
 from rrtrack.sim.simulate import simulate
@@ -21,14 +21,15 @@ def _f1(model: PersonSvm, x: np.ndarray, y: np.ndarray) -> DetectionScore:
 
 
 @pytest.fixture(scope="module")
-def learned() -> tuple[SvmPipeline, list[int]]:
+def learned() -> tuple[SvmMethod, list[int]]:
     """25 s of two people walking (case 4, seed 1), learning in rounds of 5 + 5."""
     cfg = config_mod.load(overrides={"learning": {"round_positives": 5, "round_negatives": 5}})
-    pipe = SvmPipeline(cfg)
+    pipe = SvmMethod(cfg)
     sizes = []
     for sim in simulate(build_case("case4", os1_32(), seed=1, duration_s=25)):
-        step = pipe.process(sim.frame).learner
-        if step.training is not None:
+        result = pipe.process(sim.frame)
+        step = result.svm.learning if result.svm is not None else None
+        if step is not None and step.training is not None:
             sizes.append(step.training.total_samples)
     return pipe, sizes
 
@@ -39,7 +40,7 @@ def test_seed_is_at_most_ten_labelled_clusters() -> None:
     assert x.shape == (10, 61) and int(y.sum()) == 5
 
 
-def test_retrained_svm_f1_rises_round_by_round_on_held_out_frames(learned: tuple[SvmPipeline, list[int]]) -> None:
+def test_retrained_svm_f1_rises_round_by_round_on_held_out_frames(learned: tuple[SvmMethod, list[int]]) -> None:
     """Rounds after the seed come from the P-N experts alone; each round's model scores better on other scenes."""
     pipe, sizes = learned
     bank = pipe.learner.bank

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -29,31 +30,51 @@ def test_error_after_items_is_raised_in_place() -> None:
     assert out == [1, 2]
 
 
+def _wait_for(condition, *, timeout_s: float = 5.0) -> bool:  # type: ignore[no-untyped-def]
+    """Poll `condition()` until it holds or `timeout_s` passes; whether it held."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def test_bounded_lookahead_and_early_stop() -> None:
-    """The producer never runs more than depth (+1 in hand) ahead, and stops when the consumer does."""
-    produced = []
+    """The producer runs at most depth + 1 items ahead, and once the consumer stops, its thread ends and reads no more.
+
+    Proves the stop signal: without `stop.set()` in the consumer's `finally` the producer thread
+    waits forever on the full queue (still alive after `close()`); without the producer's
+    `stop.is_set()` checks it goes on pulling the source to its end. Either fails this test.
+    """
+    produced: list[int] = []
+    threads: list[threading.Thread] = []
     lock = threading.Lock()
 
     def gen():  # type: ignore[no-untyped-def]
+        threads.append(threading.current_thread())
         for i in range(100):
             with lock:
                 produced.append(i)
             yield i
 
-    it = prefetch(gen(), depth=2)
-    assert next(it) == 0
-    import time
+    def count() -> int:
+        with lock:
+            return len(produced)
 
-    time.sleep(0.2)
-    with lock:
-        assert len(produced) <= 4
+    depth = 2
+    it = prefetch(gen(), depth=depth)
+    assert next(it) == 0
+    # one item delivered, `depth` waiting in the queue, one more in the producer's hand
+    assert _wait_for(lambda: count() == depth + 2), count()
+    time.sleep(0.3)  # give an unbounded producer the time to run ahead
+    assert count() == depth + 2
+    (producer,) = threads
+    assert producer.is_alive()  # blocked on the full queue
     it.close()
-    time.sleep(0.3)
-    with lock:
-        n = len(produced)
-    time.sleep(0.2)
-    with lock:
-        assert len(produced) == n  # stopped
+    producer.join(timeout=5.0)
+    assert not producer.is_alive(), "the producer thread is still running after the consumer stopped"
+    assert count() == depth + 2, "the producer read further from the source after the consumer stopped"
 
 
 def test_process_prefetch_delivers_frames_exactly_and_leaves_no_shared_memory(tmp_path) -> None:  # type: ignore[no-untyped-def]

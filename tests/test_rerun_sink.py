@@ -17,12 +17,13 @@ from rerun.chunk import RrdReader
 from rrtrack import config
 from rrtrack.blueprint import default_blueprint
 from rrtrack.io import open_source
-from rrtrack.pipeline import Pipeline
+from rrtrack.methods import make_method
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.record import write_recording
 from rrtrack.sim.sensors import os1_32
-from rrtrack.sinks import rerun_sink
-from rrtrack.sinks.rerun_sink import RerunSink
+from rrtrack.sinks.rerun import RerunSink
+from rrtrack.sinks.rerun import common as classes
+from rrtrack.sinks.rerun.voting import VOTES
 from rrtrack.types import Frame, FrameResult
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,11 +78,11 @@ def record(tmp_path_factory: pytest.TempPathFactory) -> Record:
     tmp = tmp_path_factory.mktemp("rerun")
     source = tmp / "case1.mcap"
     write_recording(build_case("case1", os1_32(), seed=1, duration_s=3.0), source)
-    pipeline = Pipeline(config.load())
+    method = make_method("voting", config.load())
     results = []
     with RerunSink(tmp / "run.rrd", recording_id="test-run") as sink:
         for frame in open_source(source).frames():
-            result = pipeline.process(frame)
+            result = method.process(frame)
             sink.write(result)
             results.append(result)
     rows, static = read_rrd(tmp / "run.rrd")
@@ -103,16 +104,17 @@ def test_point_classes_say_what_became_of_each_point(record: Record) -> None:
     for r in record.results:
         cls = np.asarray(one(record, "/world/sensor/points", r.frame.index)["Points3D:class_ids"])
         assert cls.size == len(r.frame)
-        in_obj = r.objects.point_object >= 0
-        person = r.association.person[r.objects.point_object[in_obj]]
-        assert (cls == rerun_sink.ON_PERSON).sum() == person.sum()
-        assert (cls == rerun_sink.IN_OBJECT).sum() == (~person).sum()
-        assert (cls >= rerun_sink.IN_ROI).sum() == r.roi_index.size
+        v = r.voting
+        in_obj = v.objects.point_object >= 0
+        person = v.association.person[v.objects.point_object[in_obj]]
+        assert (cls == classes.ON_PERSON).sum() == person.sum()
+        assert (cls == classes.IN_OBJECT).sum() == (~person).sum()
+        assert (cls >= classes.IN_ROI).sum() == v.roi_index.size
         touched = np.zeros(len(r.frame), bool)
-        touched[r.roi_index] = True
-        if r.foreground is not None:
-            touched |= r.foreground
-        assert (cls != rerun_sink.BACKGROUND).sum() == touched.sum()
+        touched[v.roi_index] = True
+        if v.foreground is not None:
+            touched |= v.foreground
+        assert (cls != classes.BACKGROUND).sum() == touched.sum()
         seen_person += int(person.sum())
     assert seen_person > 0
 
@@ -120,20 +122,20 @@ def test_point_classes_say_what_became_of_each_point(record: Record) -> None:
 def test_stage_batches_have_the_rows_the_result_had(record: Record) -> None:
     """ROIs, voxels, segments, objects and the three votes have one instance per record row."""
     for r in record.results:
-        f = r.frame.index
-        assert len(one(record, "/world/rois/motion", f)["Boxes3D:centers"]) == len(r.rois.motion)
-        assert len(one(record, "/world/rois/predicted", f)["Boxes3D:centers"]) == len(r.rois.predicted)
-        assert len(one(record, "/world/voxels", f)["Points3D:positions"]) == len(r.voxels)
-        assert len(one(record, "/world/sensor/segments", f)["Points3D:positions"]) == int((r.objects.point_object >= 0).sum())
+        f, v = r.frame.index, r.voting
+        assert len(one(record, "/world/rois/motion", f)["Boxes3D:centers"]) == len(v.rois.motion)
+        assert len(one(record, "/world/rois/predicted", f)["Boxes3D:centers"]) == len(v.rois.predicted)
+        assert len(one(record, "/world/voxels", f)["Points3D:positions"]) == len(v.voxels)
+        assert len(one(record, "/world/sensor/segments", f)["Points3D:positions"]) == int((v.objects.point_object >= 0).sum())
         objects = one(record, "/world/objects", f)
-        assert len(objects["Boxes3D:centers"]) == len(r.objects) == len(objects["top_m"])
-        np.testing.assert_allclose(np.asarray(objects["Boxes3D:centers"]).reshape(-1, 3), r.objects.box_centers, atol=1e-6)
-        for name in rerun_sink.VOTES:
+        assert len(objects["Boxes3D:centers"]) == len(v.objects) == len(objects["top_m"])
+        np.testing.assert_allclose(np.asarray(objects["Boxes3D:centers"]).reshape(-1, 3), v.objects.box_centers, atol=1e-6)
+        for name in VOTES:
             vote = one(record, f"/world/votes/{name}", f)
-            assert vote["vote"] == getattr(r.votes, name).tolist()
-            assert len(vote["Boxes3D:centers"]) == len(r.objects)
-        assert objects["shape_reason"] == list(r.votes.reasons)
-        assert objects["person"] == r.association.person.tolist()
+            assert vote["vote"] == getattr(v.votes, name).tolist()
+            assert len(vote["Boxes3D:centers"]) == len(v.objects)
+        assert objects["shape_reason"] == list(v.votes.reasons)
+        assert objects["person"] == v.association.person.tolist()
 
 
 def test_object_labels_carry_the_votes(record: Record) -> None:
@@ -143,12 +145,12 @@ def test_object_labels_carry_the_votes(record: Record) -> None:
     for r in record.results:
         labels = one(record, "/world/objects", r.frame.index).get("Boxes3D:labels") or []
         for i, label in enumerate(labels):
-            v = r.votes
-            assert label.startswith(f"#{i} {'person' if r.association.person[i] else 'background'}")
+            v, a = r.voting.votes, r.voting.association
+            assert label.startswith(f"#{i} {'person' if a.person[i] else 'background'}")
             assert label.endswith(f"(shape {words[int(v.shape[i])]}, normals {words[int(v.normals[i])]}, "
                                   f"shade {words[int(v.shade[i])]})")
-            if r.association.track_id[i] >= 0:
-                assert f" T{r.association.track_id[i]} " in label
+            if a.track_id[i] >= 0:
+                assert f" T{a.track_id[i]} " in label
             checked += 1
     assert checked > 0
 
@@ -174,7 +176,7 @@ def test_tracks_boxes_arrows_and_trails(record: Record) -> None:
 def test_empty_stages_log_empty_batches(record: Record) -> None:
     """A frame with no tracks / motion ROIs still has a row for them, with zero instances."""
     no_tracks = [r.frame.index for r in record.results if len(r.tracks) == 0]
-    no_motion = [r.frame.index for r in record.results if len(r.rois.motion) == 0]
+    no_motion = [r.frame.index for r in record.results if len(r.voting.rois.motion) == 0]
     assert no_tracks and no_motion
     for f in no_tracks:
         assert one(record, "/world/tracks", f)["Boxes3D:centers"] == []
@@ -211,7 +213,7 @@ def test_static_facts_and_blueprint(record: Record) -> None:
     assert "ViewCoordinates:xyz" in world and "AnnotationContext:context" in world
     (context,) = world["AnnotationContext:context"]
     labels = {c["class_id"]: c["class_description"]["info"]["label"] for c in context}
-    assert labels[rerun_sink.ON_PERSON] == "on a person" and labels[rerun_sink.VOTE_ABSTAIN] == "vote: abstain"
+    assert labels[classes.ON_PERSON] == "on a person" and labels[classes.VOTE_ABSTAIN] == "vote: abstain"
     assert len(record.rows["/world/sensor"]) >= 1  # floor_from_sensor, logged when it changes
     reader = RrdReader(record.path)
     assert reader.recordings()[0].recording_id == "test-run"
@@ -245,9 +247,9 @@ def test_same_results_give_the_same_record(record: Record) -> None:
 
 
 def test_a_light_result_logs_empty_batches(tmp_path: Path) -> None:
-    """A FrameResult with no stage records (a light replay frame) logs the points and empty stages."""
+    """A FrameResult with no stage records (no floor yet) logs the points and empty stages."""
     pts = np.random.default_rng(0).uniform(-5, 5, (100, 3)).astype(np.float32)
-    light = FrameResult(frame=Frame(1_700_000_000_000_000_000, "os_sensor", 7, pts), learning=True)
+    light = FrameResult(frame=Frame(1_700_000_000_000_000_000, "os_sensor", 7, pts), method="voting", records=None)
     with RerunSink(tmp_path / "light.rrd") as sink:
         sink.write(light)
     rows, _ = read_rrd(tmp_path / "light.rrd")
@@ -301,16 +303,14 @@ SVM_OVERRIDES = {"learning": {"round_positives": 2, "round_negatives": 2},
 
 @pytest.fixture(scope="module")
 def svm_record(tmp_path_factory: pytest.TempPathFactory) -> Record:
-    from rrtrack.pipeline_svm import SvmPipeline
-
     tmp = tmp_path_factory.mktemp("rerun_svm")
     source = tmp / "case1.mcap"
     write_recording(build_case("case1", os1_32(), seed=1, duration_s=4.0), source)
-    pipeline = SvmPipeline(config.load(overrides=SVM_OVERRIDES))
+    method = make_method("svm", config.load(overrides=SVM_OVERRIDES))
     results = []
     with RerunSink(tmp / "run.rrd", recording_id="svm-run") as sink:
         for frame in open_source(source).frames():
-            result = pipeline.process(frame)
+            result = method.process(frame)
             sink.write(result)
             results.append(result)
     rows, static = read_rrd(tmp / "run.rrd")
@@ -326,17 +326,18 @@ def test_svm_clusters_are_boxes_with_their_numbers(svm_record: Record) -> None:
     """world/sensor/clusters: one box per cluster (sensor frame) with P, size filter, points, track and gate."""
     checked_prob = 0
     for r in svm_record.results:
-        f, c = r.frame.index, r.objects
+        f, s = r.frame.index, r.svm
+        c = s.clusters
         row = one(svm_record, "/world/sensor/clusters", f)
         assert len(row["Boxes3D:centers"]) == len(c) == len(row["probability"]) > 0
         np.testing.assert_allclose(np.asarray(row["Boxes3D:centers"]).reshape(-1, 3), (c.mins + c.maxs) / 2, atol=1e-6)
-        np.testing.assert_array_equal(_floats(row["probability"]), r.votes.probability)
-        np.testing.assert_array_equal(_floats(row["gate_distance"]), r.association.gate_distance)
+        np.testing.assert_array_equal(_floats(row["probability"]), s.decisions.probability)
+        np.testing.assert_array_equal(_floats(row["gate_distance"]), s.association.gate_distance)
         assert row["human_size"] == c.human_size.tolist()
         assert row["n_points"] == np.diff(c.offsets).tolist()
-        assert row["track_id"] == r.association.track_id.tolist()
-        assert row["person"] == r.association.person.tolist()
-        checked_prob += int(np.isfinite(r.votes.probability).sum())
+        assert row["track_id"] == s.association.track_id.tolist()
+        assert row["person"] == s.association.person.tolist()
+        checked_prob += int(np.isfinite(s.decisions.probability).sum())
     assert checked_prob > 20
 
 
@@ -346,12 +347,12 @@ def test_svm_cluster_classes_and_labels_say_why(svm_record: Record) -> None:
     for r in svm_record.results:
         row = one(svm_record, "/world/sensor/clusters", r.frame.index)
         cls, labels = np.asarray(row["Boxes3D:class_ids"]), row["Boxes3D:labels"]
-        p, a = r.votes, r.association
-        assert np.array_equal(cls == rerun_sink.CLUSTER_NOT_HUMAN_SIZE, ~r.objects.human_size)
-        assert np.array_equal(cls == rerun_sink.CLUSTER_PERSON, r.objects.human_size & p.person)
-        assert np.array_equal(cls == rerun_sink.CLUSTER_ON_PERSON_TRACK, r.objects.human_size & a.person & ~p.person)
+        p, a, c = r.svm.decisions, r.svm.association, r.svm.clusters
+        assert np.array_equal(cls == classes.CLUSTER_NOT_HUMAN_SIZE, ~c.human_size)
+        assert np.array_equal(cls == classes.CLUSTER_PERSON, c.human_size & p.person)
+        assert np.array_equal(cls == classes.CLUSTER_ON_PERSON_TRACK, c.human_size & a.person & ~p.person)
         for i, label in enumerate(labels):
-            if not r.objects.human_size[i]:
+            if not c.human_size[i]:
                 assert label == ""  # numbered in the table only: the rejects would bury the rest
                 continue
             assert label.startswith(f"#{i} ")
@@ -360,24 +361,24 @@ def test_svm_cluster_classes_and_labels_say_why(svm_record: Record) -> None:
             if a.track_id[i] >= 0:
                 assert f" T{a.track_id[i]}" in label
         seen |= set(cls.tolist())
-    assert {rerun_sink.CLUSTER_NOT_HUMAN_SIZE, rerun_sink.CLUSTER_NOT_PERSON, rerun_sink.CLUSTER_PERSON} <= seen
+    assert {classes.CLUSTER_NOT_HUMAN_SIZE, classes.CLUSTER_NOT_PERSON, classes.CLUSTER_PERSON} <= seen
 
 
 def test_svm_points_are_coloured_by_their_cluster(svm_record: Record) -> None:
     """Raw points on a person's cluster are ON_PERSON; world/sensor/segments holds the human-size clusters' points by class."""
     on_person = 0
     for r in svm_record.results:
-        f, c = r.frame.index, r.objects
+        f, c, kept = r.frame.index, r.svm.clusters, r.svm.kept
         cls = np.asarray(one(svm_record, "/world/sensor/points", f)["Points3D:class_ids"])
         member = c.labels >= 0
-        person = r.association.person[c.labels[member]]
-        assert (cls == rerun_sink.ON_PERSON).sum() == person.sum()
-        assert (cls == rerun_sink.IN_OBJECT).sum() == (~person).sum()
-        assert (cls >= rerun_sink.IN_ROI).sum() == r.roi_index.size
+        person = r.svm.association.person[c.labels[member]]
+        assert (cls == classes.ON_PERSON).sum() == person.sum()
+        assert (cls == classes.IN_OBJECT).sum() == (~person).sum()
+        assert (cls >= classes.IN_ROI).sum() == kept.size
         seg = one(svm_record, "/world/sensor/segments", f)
         shown = member & c.human_size[np.maximum(c.labels, 0)]
         np.testing.assert_array_equal(np.asarray(seg["Points3D:positions"], np.float32).reshape(-1, 3),
-                                      r.frame.points_xyz[r.roi_index[shown]])
+                                      r.frame.points_xyz[kept[shown]])
         row_cls = np.asarray(one(svm_record, "/world/sensor/clusters", f)["Boxes3D:class_ids"])
         assert np.array_equal(np.asarray(seg.get("Points3D:class_ids") or [], np.uint16), row_cls[c.labels[shown]])
         on_person += int(person.sum())
@@ -388,19 +389,19 @@ def test_svm_learning_series_show_the_retraining(svm_record: Record) -> None:
     """learning/samples/* count the experts' samples so far; a retraining has a marker, a log line and trainings + 1."""
     series = {name: {f: rows[0]["Scalars:scalars"][0] for f, rows in svm_record.rows[f"/learning/{name}"].items()}
               for name in ("samples/total", "samples/positives", "samples/negatives", "trainings")}
-    trainings = [r for r in svm_record.results if r.learner is not None and r.learner.training is not None]
-    assert trainings[0].frame.index == 0 and trainings[0].learner.training.index == 0  # the seed, on the first record
+    trainings = [r for r in svm_record.results if r.svm is not None and r.svm.learning.training is not None]
+    assert trainings[0].frame.index == 0 and trainings[0].svm.learning.training.index == 0  # the seed, on the first record
     retrained = trainings[1:]
     assert len(retrained) >= 1, "the small quotas should retrain within 4 s"
     positives = negatives = 0
     for r in svm_record.results:
         f = r.frame.index
-        positives += sum(d.accepted for d in r.learner.decisions if d.label == 1)
-        negatives += sum(d.accepted for d in r.learner.decisions if d.label == 0)
+        positives += sum(d.accepted for d in r.svm.learning.decisions if d.label == 1)
+        negatives += sum(d.accepted for d in r.svm.learning.decisions if d.label == 0)
         assert (series["samples/positives"][f], series["samples/negatives"][f], series["samples/total"][f]) == (
             positives, negatives, positives + negatives)
     assert series["samples/positives"][svm_record.results[-1].frame.index] > 0
-    t, f = retrained[0].learner.training, retrained[0].frame.index
+    t, f = retrained[0].svm.learning.training, retrained[0].frame.index
     # The seed training is on the first frame: 1 training done, then 2 from the retraining on.
     assert t.index == 1 and series["trainings"][f] == 2 and series["trainings"][f - 1] == 1 and series["trainings"][0] == 1
     assert one(svm_record, "/learning/samples/retrained", f)["Scalars:scalars"] == [series["samples/total"][f]]
@@ -416,11 +417,11 @@ def test_svm_expert_decisions_per_frame(svm_record: Record) -> None:
     with_decisions = 0
     for r in svm_record.results:
         row = one(svm_record, "/learning/decisions", r.frame.index)
-        d = r.learner.decisions
+        d = r.svm.learning.decisions
         assert row["track_id"] == [x.track_id for x in d] and row["expert"] == [x.expert for x in d]
         assert row["accepted"] == [x.accepted for x in d] and row["count"] == [x.count for x in d]
         step = one(svm_record, "/learning/step", r.frame.index)
-        assert step["dropped"] == [r.learner.dropped] and step["trained"] == [r.votes.trained]
+        assert step["dropped"] == [r.svm.learning.dropped] and step["trained"] == [r.svm.decisions.trained]
         with_decisions += bool(d)
     assert 0 < with_decisions < len(svm_record.results)
 

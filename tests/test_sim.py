@@ -280,7 +280,7 @@ def test_list_and_picture(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert main(["sim", "--list"]) == 0
     listing = capsys.readouterr().out
     assert all(name in listing for name in CASES)
-    pytest.importorskip("matplotlib")
+    # matplotlib is a core dependency (pyproject): a missing one fails here instead of skipping
     png = tmp_path / "p.png"
     assert main(["sim", "case3", "--picture", str(png), "--duration", "1"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -288,9 +288,9 @@ def test_list_and_picture(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 def test_demo_makes_then_reuses_its_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     """`rrtrack demo` makes the case-1 recording once, describes it, and reuses it the second time."""
-    from rrtrack.cli import demo_cmd
+    from rrtrack import demo
 
-    monkeypatch.setattr(demo_cmd, "DEMO_DURATION_S", 0.5)
+    monkeypatch.setattr(demo, "DEMO_DURATION_S", 0.5)
     assert main(["demo", "--out", str(tmp_path)]) == 0
     first = capsys.readouterr().out
     assert first.startswith("made ") and "frames    5" in first and "organized 32x1024" in first

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rrtrack.tracking.evidence import Detections
 from rrtrack.tracking.tracker import Tracker, TrackerParams
 
 DT_NS = 100_000_000
@@ -17,9 +18,10 @@ def step(tr: Tracker, k: int, xy: list[tuple[float, float]], *, person: list[boo
     tr.predict(stamp)
     centers = np.array(xy, float).reshape(-1, 2)
     person_ = np.array(person if person is not None else [True] * n, bool)
-    return tr.update(stamp, centers, np.repeat(SIZE, n, axis=0), person_,
-                     np.array(rescuable if rescuable is not None else [False] * n, bool),
-                     strong=None if strong is None else np.array(strong, bool), learning=learning)
+    dets = Detections.of(centers, np.repeat(SIZE, n, axis=0), person_,
+                         np.array(rescuable if rescuable is not None else [False] * n, bool),
+                         strong=None if strong is None else np.array(strong, bool))
+    return tr.update(dets, stamp, learning=learning)
 
 
 def reported_ids(tr: Tracker) -> list[int]:

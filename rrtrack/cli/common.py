@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rrtrack.types import METHOD_NAMES as METHODS  # noqa: F401  (the --method choices)
+
 
 def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     """INPUT plus --format and --topic, as every command that reads a recording takes them."""

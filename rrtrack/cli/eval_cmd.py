@@ -4,7 +4,7 @@
     rrtrack eval --suite paper [-o docs/report] [--methods voting,svm,hybrid]
     rrtrack eval --kitti DIR                      rrtrack's tracker on KITTI PointRCNN detections
 
-GT is a ground-truth CSV (DESIGN.md), a simulated recording (its ground-truth channel), an
+GT is a ground-truth CSV (the tracks columns with `visible_points` for `score`), a simulated recording (its ground-truth channel), an
 OpenPCDet label folder (`labels/<stamp>.txt`, the Jaemin layout) or a KITTI tracking
 `label_02/<seq>.txt`. Without --gt, the ground truth of the run's own input is used when it
 has one (a simulated recording, or a capture folder with labels/).
@@ -173,7 +173,7 @@ def _run_suite(args: argparse.Namespace, data: Path | None) -> int:
         results = json.loads(results_path.read_text())
     else:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-        from rrtrack.cli.run_cmd import METHODS
+        from rrtrack.types import METHOD_NAMES as METHODS
 
         unknown = [m for m in methods if m not in METHODS]
         if unknown or not methods:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rrtrack.cli.common import add_input_arguments
-from rrtrack.errors import RrtrackError, TopicError
+from rrtrack.errors import TopicError
 from rrtrack.io import SourceInfo, formats, open_source
 
 

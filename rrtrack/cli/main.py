@@ -2,7 +2,7 @@
 
 Each subcommand lives in its own module under `rrtrack.cli` exposing
 `add_parser(subparsers) -> argparse.ArgumentParser` and `run(args) -> int`.
-Exit codes (DESIGN.md): 0 ok; 1 bad input or configuration (one line on stderr); 2 usage error.
+Exit codes (the CLI contract): 0 ok; 1 bad input or configuration (one line on stderr); 2 usage error.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 * an rrtrack archive (`run.mcap`): read back into FrameResults and drawn through the same Rerun
   sink as a live run (one code path draws both);
-* any other recording rrtrack reads (a raw sensor MCAP, a bag ...): run through the pipeline
-  first, then drawn;
+* any other recording rrtrack reads (a raw sensor MCAP, a bag ...): run through a method
+  (`--method voting|svm|hybrid`, the library's run loop `rrtrack.runner.track`) as it is drawn;
 * an `.rrd`: opened in the viewer as it is.
 """
 
@@ -20,6 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from rrtrack.cli.common import METHODS
 from rrtrack.errors import InputNotFoundError, RrtrackError
 from rrtrack.types import FrameResult
 
@@ -29,32 +30,34 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("input", metavar="FILE", help="run.mcap archive, a raw recording, or an .rrd")
     p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead of opening a window")
     p.add_argument("--save", metavar="OUT.rrd", help="write an .rrd instead of opening a viewer")
-    p.add_argument("--config", metavar="FILE", help="TOML config for running a raw recording through the pipeline")
+    p.add_argument("--method", choices=METHODS, default="voting",
+                   help="method a raw recording is run through (voting, svm or hybrid; default voting)")
+    p.add_argument("--config", metavar="FILE", help="TOML config for running a raw recording through the method")
     p.add_argument("--topic", help="point-cloud topic of a raw recording")
+    p.add_argument("--frames", metavar="A:B", help="replay frames A (inclusive) to B (exclusive) only")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
-def results(path: Path, *, config: str | None, topic: str | None) -> Iterator[FrameResult]:
-    """FrameResults of an archive, or of a raw recording run through the voting pipeline."""
+def results(path: Path, *, config: str | None, topic: str | None, method: str = "voting",
+            frames: str | None = None) -> Iterator[FrameResult]:
+    """FrameResults of an archive, or of a raw recording run through `method`, frames A:B."""
+    import itertools
+
     from rrtrack.replay import is_archive, read_archive
+    from rrtrack.runner import frame_range, track
 
+    start, stop = frame_range(frames)
     if path.suffix.lower() == ".mcap" and is_archive(path):
-        yield from read_archive(path)
+        yield from itertools.islice(read_archive(path), start, stop)
         return
-    from rrtrack import config as config_mod
-    from rrtrack.io import open_source
-    from rrtrack.pipeline import Pipeline
-
-    pipeline = Pipeline(config_mod.load(config))
-    for frame in open_source(path, topic=topic).frames():
-        yield pipeline.process(frame)
+    yield from track(path, method, config=config, topic=topic, frames=(start, stop))
 
 
 def _viewer_binary() -> str:
-    from rrtrack.sinks.rerun_sink import _rerun_binary
+    from rrtrack.sinks.rerun import rerun_binary
 
-    return str(_rerun_binary())
+    return str(rerun_binary())
 
 
 def _no_display() -> bool:
@@ -62,7 +65,10 @@ def _no_display() -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rrtrack.runner import frame_range
+
     path = Path(args.input)
+    frame_range(args.frames)  # a bad range is refused before a viewer opens
     if not path.exists():
         raise InputNotFoundError(path, "no such file")
     if not args.save and not args.web and _no_display():
@@ -79,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         return subprocess.call(cmd)
 
     from rrtrack.replay import archive_metadata
-    from rrtrack.sinks.rerun_sink import RerunSink
+    from rrtrack.sinks.rerun import RerunSink
 
     meta = archive_metadata(path) if path.suffix.lower() == ".mcap" else None
     recording_id = (meta or {}).get("recording_id") or None  # the live run's: same record again
@@ -88,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"Rerun web viewer: {sink.web_url}", file=sys.stderr)
     n = 0
     with sink:
-        for result in tqdm(results(path, config=args.config, topic=args.topic), unit="frame", desc="rrtrack replay",
+        for result in tqdm(results(path, config=args.config, topic=args.topic, method=args.method, frames=args.frames),
+                           unit="frame", desc="rrtrack replay",
                            disable=True if args.quiet else None, leave=False):
             sink.write(result)
             n += 1

@@ -2,8 +2,8 @@
 
 Readers (all return a `GroundTruth`, a mapping frame -> `TruthFrame`):
 
-* `read_truth_csv`: the DESIGN.md ground-truth CSV
-  (`frame,timestamp_ns,track_id,x,y,z,length,width,height,visible_points`).
+* `read_truth_csv`: the ground-truth CSV, the tracks CSV's columns with `visible_points` in
+  place of `score` (`frame,timestamp_ns,track_id,x,y,z,length,width,height,visible_points`).
 * `read_sim_mcap`: the ground-truth channel of a simulated recording (`/rrtrack/ground_truth`,
   one JSON message per sweep, `rrtrack.sim.groundtruth.json_payload`).
 * `read_openpcdet_labels`: an OpenPCDet "custom" label folder (`labels/<stamp>.txt`, lines
@@ -16,7 +16,7 @@ Readers (all return a `GroundTruth`, a mapping frame -> `TruthFrame`):
   is the camera's x-z plane, so `xy` holds (x_cam, z_cam).
 
 `load_ground_truth(path)` picks the reader from the path. People with fewer than
-`min_visible_points` visible returns are optional (DESIGN.md): matching one is neither a hit nor
+`min_visible_points` visible returns are optional: matching one is neither a hit nor
 a false alarm, missing one is not a miss.
 """
 
@@ -180,7 +180,7 @@ def _rows(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:
 
 
 def read_truth_csv(path: str | Path, *, min_visible_points: int = MIN_VISIBLE_POINTS) -> GroundTruth:
-    """Ground truth from a DESIGN.md ground-truth CSV.
+    """Ground truth from a ground-truth CSV (the columns listed in the module docstring).
 
     `z`, `length`, `width`, `height`, `visible_points` and `timestamp_ns` are used when the
     columns are there; without `visible_points` every person is required.
@@ -217,7 +217,7 @@ def read_truth_csv(path: str | Path, *, min_visible_points: int = MIN_VISIBLE_PO
 def load_truth(path: str | Path, *, min_visible_points: int = MIN_VISIBLE_POINTS) -> GroundTruth:
     """frame -> (person ids, xy (G, 2), optional (G,) bool) from a ground-truth CSV.
 
-    People with fewer than `min_visible_points` returns are optional (DESIGN.md). Kept for the
+    People with fewer than `min_visible_points` returns are optional. Kept for the
     callers of the first evaluator: the same as `read_truth_csv`.
     """
     return read_truth_csv(path, min_visible_points=min_visible_points)
@@ -395,9 +395,9 @@ def read_kitti_tracking(path: str | Path) -> GroundTruth:
         last = max(last, frame)
         if parts[2] != "Pedestrian":
             continue
-        h, w, l, x, y, z = (_number(v, where=where, column=c) for v, c in zip(parts[10:16], ("h", "w", "l", "x", "y", "z")))
+        h, w, length, x, y, z = (_number(v, where=where, column=c) for v, c in zip(parts[10:16], ("h", "w", "l", "x", "y", "z")))
         by_frame.setdefault(frame, []).append({"id": _int(parts[1], where=where, column="track_id"), "x": x, "y": z,
-                                               "z": h / 2 - y, "length": l, "width": w, "height": h})
+                                               "z": h / 2 - y, "length": length, "width": w, "height": h})
     if last < 0:
         raise EmptyInputError(path, "no label rows")
     frames = {f: _frame(by_frame.get(f, []), min_visible_points=0, stamp_ns=f * KITTI_PERIOD_NS) for f in range(last + 1)}

@@ -2,7 +2,7 @@
 
 There are no point clouds here, so this measures rrtrack's voting-method tracker alone
 (`rrtrack.tracking.tracker.Tracker`: association, lifecycle, motion model), the way AB3DMOT
-is measured on the same input (../shared/REFERENCE.md, "Peers").
+(the external repository `xinshuoweng/AB3DMOT`) was measured on the same input.
 
 * Detections: AB3DMOT's `pointrcnn_Pedestrian/<seq>.txt` (comma separated `frame, type, x1,
   y1, x2, y2, score, h, w, l, x, y, z, rotation_y, alpha`, rectified camera frame, scores are
@@ -35,6 +35,7 @@ import numpy as np
 from rrtrack.errors import CorruptInputError, EmptyInputError, InputNotFoundError
 from rrtrack.eval.groundtruth import KITTI_PERIOD_NS, GroundTruth, TruthFrame, read_kitti_tracking
 from rrtrack.eval.metrics import evaluate
+from rrtrack.tracking.evidence import Detections as TrackerInput
 from rrtrack.tracking.tracker import Tracker, TrackerParams
 
 AB3DMOT_MIN_SCORE = 2.683  # AB3DMOT's pedestrian operating point (mean detection score of a track)
@@ -156,7 +157,7 @@ def track_detections(
         person = np.ones(m, bool)
         strong = person if p.birth_min_score is None else score >= p.birth_min_score
         tracker.predict(stamp_ns)
-        tracker.update(stamp_ns, xyz[:, :2].copy(), det.size_m[keep], person, np.zeros(m, bool), strong=strong)
+        tracker.update(TrackerInput.of(xyz[:, :2].copy(), det.size_m[keep], person, strong=strong), stamp_ns)
         tracks = tracker.reported()
         ids = np.array([t.track_id for t in tracks], np.int64)
         xy = np.array([t.xy for t in tracks], np.float64).reshape(-1, 2)

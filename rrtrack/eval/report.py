@@ -207,8 +207,9 @@ def bandwidth_table(results: dict[str, Any]) -> str:
     return _table(["stage (as archived)"] + [c for c, _ in cols], rows)
 
 
-#: AB3DMOT on the same detections and scorer (score >= 2.683, bird's-eye gate 0.5 m, py-motmetrics),
-#: as measured for ../shared/REFERENCE.md ("Peers"); IDF1 and switches only pooled there.
+#: AB3DMOT (the external repository `xinshuoweng/AB3DMOT`) on the same detections and scorer
+#: (score >= 2.683, bird's-eye gate 0.5 m, py-motmetrics), measured once outside this repository;
+#: IDF1 and switches were recorded pooled only.
 AB3DMOT_REFERENCE = {"0016": {"mota": 0.698}, "0017": {"mota": 0.885}, "0019": {"mota": 0.707},
                      "pooled": {"mota": 0.720, "idf1": 0.736, "id_switches": 57}}
 

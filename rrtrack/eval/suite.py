@@ -11,6 +11,7 @@ redrawn without running anything again (`rrtrack eval --suite paper --report-onl
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import platform
 import subprocess
@@ -99,7 +100,10 @@ def sim_items(work_dir: Path, *, sensors: Iterable[str] = SENSORS, cases: Iterab
 
         bar = tqdm(total=len(missing), unit="recording", desc="simulating the cases", disable=None, leave=False)
         try:
-            with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+            # Fresh worker processes (forkserver), not forks of this one: a process that has run
+            # the simulator's parallel raycast holds numba's OpenMP pool, and a forked child that
+            # simulates is then terminated ("fork() called from a process already using GNU OpenMP").
+            with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=multiprocessing.get_context("forkserver")) as pool:
                 futures = [pool.submit(_make_recording, it.case, it.sensor, it.recording, duration_s) for it in missing]
                 for it, fut in zip(missing, futures):
                     fut.result()
@@ -127,9 +131,9 @@ def jaemin_items(data_dir: Path | None) -> list[SuiteItem]:
 
 
 def _run_one(item: SuiteItem, method: str, out_dir: Path, *, archive: bool, extra: dict[str, Any]) -> dict[str, Any]:
-    from rrtrack.cli.run_cmd import run_pipeline
+    from rrtrack.runner import run
 
-    summary = run_pipeline(item.recording, out_dir, quiet=True, method=method, archive=archive, **extra)
+    summary = run(item.recording, out_dir, quiet=True, method=method, archive=archive, **extra)
     return summary
 
 
@@ -219,7 +223,7 @@ def clustering_speed(recording: str, *, frames: tuple[int, ...] = (10, 60, 110),
     from sklearn.cluster import DBSCAN
 
     from rrtrack.io import open_source
-    from rrtrack.pipeline import guess_sensor
+    from rrtrack.methods.base import guess_sensor
     from rrtrack.stages.clustering import ClusteringParams, cluster, remove_ground, ring_tolerances
     from rrtrack.stages.floor import estimate_floor
 
@@ -277,8 +281,8 @@ def _json_default(value: object) -> object:
 
 def machine_facts() -> dict[str, Any]:
     """What the numbers were measured on: CPU, cores, memory, Python and library versions, commit."""
-    import numpy
     import numba
+    import numpy
     import rerun
 
     import rrtrack

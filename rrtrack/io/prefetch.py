@@ -11,10 +11,10 @@ from __future__ import annotations
 import queue
 import threading
 import time
-
-import numpy as np
 from collections.abc import Iterable, Iterator
 from typing import TypeVar
+
+import numpy as np
 
 T = TypeVar("T")
 _END = object()

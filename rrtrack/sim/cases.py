@@ -20,7 +20,18 @@ import numpy as np
 
 from rrtrack.errors import ConfigError
 from rrtrack.sim.people import (
-    Action, Body, Jacks, Jump, PickUp, Prop, Sit, Walk, crouch, plan, stand, stretch,
+    Action,
+    Body,
+    Jacks,
+    Jump,
+    PickUp,
+    Prop,
+    Sit,
+    Walk,
+    crouch,
+    plan,
+    stand,
+    stretch,
 )
 from rrtrack.sim.scene import Door, Furniture, Room, Scenario, Trolley, cabinet, chair, desk
 from rrtrack.sim.sensors import LidarModel

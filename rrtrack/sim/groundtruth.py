@@ -3,7 +3,8 @@
 The box is the axis-aligned box of the person's whole body at the frame's time (also the parts
 the sensor cannot see), in the sensor frame. `visible_points` counts the returns that hit the
 person (mixed pixels excluded: they lie between the person and the background). The CSV
-follows DESIGN.md: `frame,timestamp_ns,track_id,x,y,z,length,width,height,visible_points`.
+has the tracks CSV's columns with `visible_points` in place of `score`:
+`frame,timestamp_ns,track_id,x,y,z,length,width,height,visible_points`.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ The MCAP holds ROS 2 `sensor_msgs/msg/PointCloud2` on the sensor driver's usual 
 (`/ouster/points`, `/velodyne_points`), one JSON ground-truth message per sweep on
 `/rrtrack/ground_truth` and one JSON metadata message (case, sensor, seed, room, people's
 scripts, moving objects that are not people, the tracked id) on `/rrtrack/sim_metadata`.
-Next to it, `<name>.gt.csv` holds the person ground truth in the DESIGN.md format.
+Next to it, `<name>.gt.csv` holds the person ground truth as a ground-truth CSV (`rrtrack.sim.groundtruth`).
 """
 
 from __future__ import annotations

@@ -14,7 +14,12 @@ import numpy as np
 
 from rrtrack.errors import MissingDependencyError
 from rrtrack.sim.raycast import (
-    FURNITURE_LABEL_BASE, LABEL_MIXED, MOVER_LABEL_BASE, PERSON_LABEL_BASE, PROP_LABEL_BASE, person_label,
+    FURNITURE_LABEL_BASE,
+    LABEL_MIXED,
+    MOVER_LABEL_BASE,
+    PERSON_LABEL_BASE,
+    PROP_LABEL_BASE,
+    person_label,
 )
 from rrtrack.sim.scene import Scenario
 from rrtrack.sim.simulate import SimFrame

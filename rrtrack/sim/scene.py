@@ -2,7 +2,7 @@
 
 World frame: floor at z = 0, z up, the sensor at (0, 0, sensor height) looking along +x.
 The sensor frame of the recording is this frame shifted down by the sensor height, so the
-floor appears at z = -height, as DESIGN.md expects.
+floor appears at z = -height, as in a real sensor's clouds.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The tracks CSV of DESIGN.md: one row per reported person per frame."""
+"""The tracks CSV (`frame,timestamp_ns,track_id,x,y,z,length,width,height,score`): one row per reported person per frame."""
 
 from __future__ import annotations
 

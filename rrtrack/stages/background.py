@@ -14,9 +14,37 @@ track.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from rrtrack.kernels.image import nearer_than_model
+
+
+@dataclass(frozen=True, slots=True)
+class BackgroundParams:
+    """The `[background]` section: learning, the foreground margin and slow adaptation.
+
+    The first eight fields are BackgroundModel's arguments of the same names.
+    """
+
+    # Reference code learns from 4 scans (frames 6-9). Measured here: 4 beats 10 and 20 on the
+    # simulated cases (people are tracked sooner; the person exclusion keeps them out anyway),
+    # and only these scans run the classifiers on the whole cloud, which is what p99 time sees.
+    learn_frames: int = 4
+    margin_m: float = 0.15
+    margin_per_m: float = 0.01
+    neighbour_cols: int = 1
+    adapt_after_s: float = 20.0
+    adapt_tolerance_m: float = 0.1
+    max_excluded_share: float = 0.25
+    adapt_unknown_after_s: float = 3.0
+    # Adaptation every N scans (with their summed time) saves ~0.5 ms a scan, but a pixel
+    # sampled every N scans looks steadier than it is: measured on sim case 5, N = 5 lets slow
+    # movers be absorbed (F1 0.84 -> 0.81). Default: every scan.
+    adapt_every_frames: int = 1
+    # Inside the tracker's predicted ROIs the foreground margin is scaled by this.
+    predicted_margin_scale: float = 0.4
 
 
 class BackgroundModel:

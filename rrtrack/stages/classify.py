@@ -29,7 +29,7 @@ PERSON, BACKGROUND, ABSTAIN = 1, 0, -1
 
 
 @dataclass(frozen=True, slots=True)
-class ShapeModel:
+class ShapeParams:
     """The strict person model (metres; heights above the floor)."""
 
     min_top_m: float = 1.2
@@ -48,7 +48,7 @@ class ShapeModel:
 
 
 @dataclass(frozen=True, slots=True)
-class NormalsModel:
+class NormalsParams:
     """Thresholds of the wall test (shares are of the summed squared normal components)."""
 
     wall_share: float = 0.72
@@ -61,7 +61,7 @@ class NormalsModel:
 
 
 @dataclass(frozen=True, slots=True)
-class ShadeModel:
+class ShadeParams:
     """Ray tracing through the range image."""
 
     boundary_px: int = 3
@@ -121,7 +121,7 @@ class Votes:
 
 def shape_test(
     top: np.ndarray, bottom: np.ndarray, major: np.ndarray, minor: np.ndarray, thickness: np.ndarray,
-    window_top: np.ndarray, window_bottom: np.ndarray, model: ShapeModel,
+    window_top: np.ndarray, window_bottom: np.ndarray, model: ShapeParams,
 ) -> tuple[np.ndarray, list[str]]:
     """The strict person model on (possibly completed) extents; returns votes and reasons."""
     tol = model.chop_tolerance_m
@@ -163,9 +163,9 @@ def classify(
     point_col: np.ndarray,
     range_image_m: np.ndarray,
     view: SensorView,
-    shape_model: ShapeModel,
-    normals_model: NormalsModel,
-    shade_model: ShadeModel,
+    shape_params: ShapeParams,
+    normals_params: NormalsParams,
+    shade_params: ShadeParams,
 ) -> Votes:
     """Vote on every object.
 
@@ -192,8 +192,8 @@ def classify(
     major, minor = objects.major_m, objects.minor_m
 
     thickness = np.sqrt(np.maximum(np.linalg.eigvalsh(objects.cov.astype(np.float64))[:, 0], 0.0))
-    shape, reasons = shape_test(top, bottom, major, minor, thickness, window_top, window_bottom, shape_model)
-    tol = shape_model.chop_tolerance_m
+    shape, reasons = shape_test(top, bottom, major, minor, thickness, window_top, window_bottom, shape_params)
+    tol = shape_params.chop_tolerance_m
 
     # -- normals -----------------------------------------------------------------------------
     vo = objects.voxel_object
@@ -212,25 +212,25 @@ def classify(
     wh = w * hxy**2
     c4, s4 = np.bincount(ov, wh * np.cos(4 * theta), m), np.bincount(ov, wh * np.sin(4 * theta), m)
     box_share = np.hypot(c4, s4) / np.maximum(np.bincount(ov, wh, m), 1e-12)
-    normals = np.where(((wall_share > normals_model.wall_share) & (thickness < normals_model.wall_thickness_m))
-                       | (flat_share > normals_model.flat_share) | (box_share > normals_model.box_share),
+    normals = np.where(((wall_share > normals_params.wall_share) & (thickness < normals_params.wall_thickness_m))
+                       | (flat_share > normals_params.flat_share) | (box_share > normals_params.box_share),
                        BACKGROUND, PERSON).astype(np.int8)
 
     # -- shade ---------------------------------------------------------------------------------
     near_r = np.full(m, np.inf)
     np.minimum.at(near_r, obj, point_range_m[sel].astype(np.float64))
-    side, below = _hidden_shares(obj, point_row[sel], point_col[sel], near_r, range_image_m, shade_model, m)
-    hidden_below = below >= shade_model.min_below_share
-    hidden_side = side >= shade_model.min_side_share
+    side, below = _hidden_shares(obj, point_row[sel], point_col[sel], near_r, range_image_m, shade_params, m)
+    hidden_below = below >= shade_params.min_below_share
+    hidden_side = side >= shade_params.min_side_share
     shaded = hidden_below | hidden_side
     completed_bottom = np.where(hidden_below, 0.0, bottom).astype(np.float32)
     # Hidden sides: the object may be wider behind the occluder, so its width cannot veto.
-    completed_major = np.where(hidden_side, np.clip(major, shape_model.min_major_m, shape_model.max_major_m), major)
+    completed_major = np.where(hidden_side, np.clip(major, shape_params.min_major_m, shape_params.max_major_m), major)
     shade = np.full(m, ABSTAIN, np.int8)
     if shaded.any():  # only shaded objects are judged again (most frames have none)
         k = np.flatnonzero(shaded)
         shade_ok, _ = shape_test(top[k], completed_bottom[k], completed_major[k], minor[k], thickness[k], window_top[k],
-                                 np.where(hidden_below[k], 0.0, window_bottom[k]).astype(np.float32), shape_model)
+                                 np.where(hidden_below[k], 0.0, window_bottom[k]).astype(np.float32), shape_params)
         shade[k] = shade_ok
 
     person_votes = (shape == PERSON).astype(int) + (normals == PERSON) + (shade == PERSON)
@@ -250,7 +250,7 @@ def classify(
 
 
 def _hidden_shares(
-    obj: np.ndarray, row: np.ndarray, col: np.ndarray, near_r: np.ndarray, image: np.ndarray, model: ShadeModel, m: int
+    obj: np.ndarray, row: np.ndarray, col: np.ndarray, near_r: np.ndarray, image: np.ndarray, model: ShadeParams, m: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Share of each object's left/right and lower boundary pixels that hold nearer returns."""
     rows, cols = image.shape

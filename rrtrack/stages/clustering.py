@@ -10,7 +10,7 @@ Yan, Duckett, Bellotto (IROS 2017), section IV-A "Cluster Detector":
    inverts eq. 4 to r_i = d_i / (2·tan(Θ/2)) and rounds down to whole metres, R_i = ⌊r_i⌋:
    ring i is R_{i-1} < r <= R_i (3D range) and is clustered with threshold d_i.
    For a VLP-16 (Θ = 2°) that gives outer radii 2, 5, 8, ..., 40 m (widths 2,3,3,3,3,3,3,2,
-   3,...), exactly the reference code's table (../shared/REFERENCE.md, "Online SVM method"),
+   3,...), exactly the reference code's table (the external repository LCAS/online_learning),
    whose tolerances 0.1·(i+1) also equal eq. 4 at each outer radius rounded up to 0.1 m.
    The edges follow from the sensor preset (`SensorModel.vertical_step_rad`), so an OS1-32
    (Θ = 33.2°/31 = 1.07°) gets rings 5, 10, 16, 21, 26, 32, 37, ... m with no hand table.
@@ -48,6 +48,7 @@ import numpy as np
 
 from rrtrack.errors import ConfigError
 from rrtrack.kernels.cluster import cluster_summary, euclidean_clusters
+from rrtrack.kernels.unionfind import find, link
 from rrtrack.sensors import SensorModel
 
 # Safety stop for the ring construction: a vertical step of micro-radians would need millions.
@@ -404,25 +405,18 @@ def merge_fragment_clusters(
                 & (uhi[:, 2] - ulo[:, 2] <= max_z))
         ca, cb, gap = ca[fits], cb[fits], gap[fits]
         box_lo, box_hi = lo.copy(), hi.copy()
-
-        def find(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = int(parent[i])
-            return i
-
         for k in np.lexsort((cb, ca, gap)):  # nearest first, ties by cluster number
-            ra, rb = find(int(ca[k])), find(int(cb[k]))
+            ra, rb = find(parent, int(ca[k])), find(parent, int(cb[k]))
             if ra == rb:
                 continue
             ulo, uhi = np.minimum(box_lo[ra], box_lo[rb]), np.maximum(box_hi[ra], box_hi[rb])
             e = uhi - ulo
             if e[0] <= max_xy and e[1] <= max_xy and e[2] <= max_z:
-                ra, rb = min(ra, rb), max(ra, rb)
-                parent[rb] = ra
-                box_lo[ra], box_hi[ra] = ulo, uhi
+                link(parent, ra, rb)  # the smaller root stays the root
+                root = min(ra, rb)
+                box_lo[root], box_hi[root] = ulo, uhi
         for i in range(count):
-            parent[i] = find(i)
+            parent[i] = find(parent, i)
     root = parent[lab]
     sizes = np.bincount(root, minlength=count)
     keep = (sizes >= params.min_points) & (sizes <= params.max_points)
@@ -435,3 +429,45 @@ def merge_fragment_clusters(
     out = np.full(labels.shape[0], -1, np.int32)
     out[np.flatnonzero(valid)] = order[root].astype(np.int32)
     return out, int(roots_by_first.size)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class HumanSizeClusters:
+    """The adaptive clusters of some points and their human-size members, grouped (CSR).
+
+    The online SVM classifies these clusters; the hybrid takes their points as regions of
+    interest. One helper for both, so the two never select differently.
+
+    Attributes:
+        kept: int32 (K,) the frame points that were clustered (the clusters index into these).
+        clusters: the clusters of `points_xyz[kept]`.
+        human: int64 (H,) the human-size clusters' rows in `clusters`.
+        members: int (P,) rows of `kept` on a human-size cluster, cluster after cluster.
+        offsets: int64 (H + 1,) cluster h's members are `members[offsets[h]:offsets[h + 1]]`.
+    """
+
+    kept: np.ndarray
+    clusters: Clusters
+    human: np.ndarray
+    members: np.ndarray
+    offsets: np.ndarray
+
+
+def human_size_clusters(
+    points_xyz: np.ndarray, kept: np.ndarray, *, vertical_step_rad: float, params: ClusteringParams
+) -> HumanSizeClusters:
+    """Cluster `points_xyz[kept]` (section IV-A) and select the human-size clusters' members (eq. 5).
+
+    Args:
+        points_xyz: float32 (N, 3) the frame's points, sensor frame.
+        kept: int32 (K,) the points to cluster: the height band (`height_band`) and whatever
+            range the method searches.
+        vertical_step_rad: the sensor's vertical resolution Θ.
+        params: clustering parameters.
+    """
+    clusters = cluster(np.ascontiguousarray(points_xyz[kept]), sensor=vertical_step_rad, params=params)
+    counts = clusters.counts
+    # point_index is cluster after cluster, so the human-size members stay grouped.
+    members = clusters.point_index[np.repeat(clusters.human_size, counts)]
+    offsets = np.concatenate([[0], np.cumsum(counts[clusters.human_size])]).astype(np.int64)
+    return HumanSizeClusters(kept, clusters, np.flatnonzero(clusters.human_size), members, offsets)

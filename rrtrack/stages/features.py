@@ -11,8 +11,9 @@
 
 Section IV-B of the paper says only what Table I says; f1-f4 come from Navarro-Serment et al.
 and f5-f6 from Kidono et al. (its refs [1] and [3]). Where the text is silent, or the published
-code (`LCAS/online_learning`, `object3d_detector_ol.cpp`, see ../shared/REFERENCE.md) does
-something else, the choice is listed below and commented where the kernel computes it.
+code (the external repository `LCAS/online_learning`, its file
+`object3d_detector/src/object3d_detector_ol.cpp`) does something else, the choice is listed
+below and commented where the kernel computes it.
 
 Without intensity (the Jaemin captures have none) the 27 f6 values are NaN: `F6_ABSENT`. NaN
 rather than a number because every number is a legal f6 value (mean 0, one full bin): a zero

@@ -1,4 +1,4 @@
-"""Floor plane and sensor height, estimated from the scan (DESIGN: never assumed).
+"""Floor plane and sensor height, estimated from the scan (by design: never assumed).
 
 RANSAC over the lower part of the cloud for a near-horizontal plane below the sensor; the
 plane gives a rigid transform into a *floor frame* (z up, floor at z = 0, origin under the
@@ -12,6 +12,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from rrtrack.errors import RrtrackError
+
+
+@dataclass(frozen=True, slots=True)
+class FloorParams:
+    """The `[floor]` section: the RANSAC fit, its plausibility limits and the ground clearance."""
+
+    ransac_iterations: int = 300
+    # Sensor noise is 1-2 cm; wider lets wall bottoms tilt the fit.
+    inlier_m: float = 0.02
+    max_tilt_deg: float = 12.0
+    # A fitted tilt below this is taken as a level mount (see estimate_floor).
+    level_snap_deg: float = 1.5
+    # A floor closer than this or more tilted is reported as suspect (a seat or table top in a
+    # small room whose floor the beams never reach); the run goes on, and says so.
+    min_plausible_height_m: float = 0.7
+    max_plausible_tilt_deg: float = 3.0
+    # Points lower than this above the floor are ground, never foreground.
+    clearance_m: float = 0.1
+    # Scans stacked for the fit.
+    fit_frames: int = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,12 +165,12 @@ class FloorFitter:
     Both methods use it. A `height_m` > 0 (the user's mount height) replaces the estimate.
 
     Args:
-        floor: the `[floor]` configuration section (rrtrack.config.FloorConfig).
+        floor: the `[floor]` section.
         height_m: the sensor height above a level floor, or 0 to estimate it.
     """
 
-    def __init__(self, floor: object, *, height_m: float = 0.0) -> None:
-        self.cfg = floor
+    def __init__(self, floor: FloorParams, *, height_m: float = 0.0) -> None:
+        self.params = floor
         self.plane: FloorPlane | None = FloorPlane.level(height_m) if height_m > 0 else None
         self._fixed = height_m > 0
         self._frames: list[np.ndarray] = []
@@ -168,22 +188,27 @@ class FloorFitter:
         Raises:
             RrtrackError: still no floor after `fit_frames` scans.
         """
-        f = self.cfg
+        fit_frames = self.params.fit_frames
         self._frames.append(points_xyz)
-        fit = dict(rng=self._rng, iterations=f.ransac_iterations, inlier_m=f.inlier_m,  # type: ignore[attr-defined]
-                   max_tilt_deg=f.max_tilt_deg, level_snap_deg=f.level_snap_deg, where=f"frame {index}")  # type: ignore[attr-defined]
-        if len(self._frames) < f.fit_frames:  # type: ignore[attr-defined]
+        if len(self._frames) < fit_frames:
             if self.plane is not None:  # a usable plane already: refit once all fit frames are in
                 return
             try:  # a usable plane from what we have, refined when all fit frames are in
-                self.plane = self._accept(estimate_floor(np.concatenate(self._frames), **fit), warn=False)  # type: ignore[arg-type]
+                self.plane = self._accept(self._estimate(index=index), warn=False)
             except RrtrackError:
-                if index + 1 >= f.fit_frames:  # type: ignore[attr-defined]
+                if index + 1 >= fit_frames:
                     raise
             return
-        plane = estimate_floor(np.concatenate(self._frames), **fit)  # type: ignore[arg-type]
+        plane = self._estimate(index=index)
         self._frames = []
         self.plane = self._accept(plane, warn=True)
+
+    def _estimate(self, *, index: int) -> FloorPlane:
+        """The floor fitted to the scans stacked so far."""
+        f = self.params
+        return estimate_floor(np.concatenate(self._frames), rng=self._rng, iterations=f.ransac_iterations,
+                              inlier_m=f.inlier_m, max_tilt_deg=f.max_tilt_deg, level_snap_deg=f.level_snap_deg,
+                              where=f"frame {index}")
 
     def _accept(self, plane: FloorPlane, *, warn: bool) -> FloorPlane:
         """The fitted floor; a warning when it looks like a seat or table top rather than a floor.
@@ -192,10 +217,9 @@ class FloorFitter:
         4 m on), and its lowest surfaces are then furniture: nothing in the scan tells the two
         apart, so the user is told to set sensor.height_m.
         """
-        f = self.cfg
+        f = self.params
         tilt_deg = float(np.degrees(np.arccos(min(1.0, float(plane.normal[2])))))
-        if warn and (plane.sensor_height_m < f.min_plausible_height_m  # type: ignore[attr-defined]
-                     or tilt_deg > f.max_plausible_tilt_deg):  # type: ignore[attr-defined]
+        if warn and (plane.sensor_height_m < f.min_plausible_height_m or tilt_deg > f.max_plausible_tilt_deg):
             self.warnings.append(
                 f"the floor found is {plane.sensor_height_m:.2f} m below the sensor and tilted {tilt_deg:.1f} deg: it may be "
                 "a seat or table top (the beams may not reach the floor in a small room); set sensor.height_m")

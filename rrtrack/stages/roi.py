@@ -17,6 +17,15 @@ from rrtrack.kernels.voxels import chain_voxels, unique_cells
 from rrtrack.types import Boxes
 
 
+@dataclass(frozen=True, slots=True)
+class RoiParams:
+    """The `[roi]` section: the grid of the motion clusters and the padding of their boxes."""
+
+    cell_m: float = 0.3
+    min_points: int = 10
+    pad_m: float = 0.3
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Rois:
     """The frame's regions of interest, floor frame.

@@ -16,6 +16,23 @@ from rrtrack.kernels.voxels import chain_voxels, group_moments
 from rrtrack.stages.voxels import Voxels
 
 
+@dataclass(frozen=True, slots=True)
+class SegmentParams:
+    """The `[segments]` section: chaining, the size of an object and the cut of wide objects."""
+
+    # Reference code: an object needs more than 2 supervoxels.
+    min_voxels: int = 3
+    min_points: int = 15
+    intensity_sigmas: float = 3.0
+    intensity_floor: float = 1.0
+    use_intensity: bool = True
+    # Side-by-side walkers chain into one object: objects this wide are cut at a valley of
+    # their point profile (see _split_wide). 0 disables.
+    split_min_major_m: float = 0.7
+    split_bin_m: float = 0.05
+    split_valley_ratio: float = 0.7
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Objects:
     """Segmented objects, one row per object, floor frame.

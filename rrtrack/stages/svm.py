@@ -7,7 +7,7 @@ from the beginning and retrains the entire classifier at each new iteration" (Se
 
 1. a scaler to [-1, 1] is fitted on the training samples (libsvm's svm-scale);
 2. optionally (C, gamma) are chosen on a small grid by cross-validated accuracy (the
-   published node runs libsvm's grid.py each round);
+   published node, in the external repository LCAS/online_learning, runs libsvm's tools/grid.py each round);
 3. a C-SVC with an RBF kernel is trained (scikit-learn's `SVC`, which is libsvm), and its
    decision value is mapped to P(person) by Platt's sigmoid fitted on 5-fold cross-validated
    decision values -- what libsvm's `-b 1` does. scikit-learn 1.9 deprecates
@@ -65,14 +65,14 @@ class SvmParams:
 
     Attributes:
         c: C of the C-SVC, the cost of a margin violation (dimensionless). Online start 8
-            (`object3d_detector_ol.cpp`); the starting point of the grid search.
+            (LCAS/online_learning, `object3d_detector/src/object3d_detector_ol.cpp`); the starting point of the grid search.
         gamma: RBF width in 1 / (scaled feature unit)²: K(a, b) = exp(-gamma |a - b|²) on
             features scaled to [-1, 1]. Online start 0.02; the shipped offline model uses
             0.03125.
         person_probability: P(person) at or above which a cluster is a person: 0.5 online
             (the node's default), 0.7 for the offline model (`SvmParams.offline()`).
         grid_search: choose (C, gamma) each round by cross-validated accuracy, as the online
-            node does with libsvm's grid.py.
+            node does with libsvm's tools/grid.py (an external script).
         grid_c: candidate C values (dimensionless), ascending; ties go to the first.
         grid_gamma: candidate gamma values, 1 / (scaled feature unit)², ascending.
         grid_folds: folds of the grid search's stratified cross-validation.
@@ -311,7 +311,7 @@ class PersonSvm:
         )
 
     def _grid_search(self, xs: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-        # Cross-validated accuracy on the already scaled samples, as grid.py does on the
+        # Cross-validated accuracy on the already scaled samples, as libsvm's tools/grid.py does on the
         # svm-scale output of the published node. Strictly better only, so ties keep the
         # earlier (smaller, smoother) candidate.
         folds = StratifiedKFold(self.params.grid_folds, shuffle=True, random_state=self.params.random_state)
@@ -489,3 +489,24 @@ def _params_from_json(raw: object) -> SvmParams:
     if unknown:
         raise ValueError(f"unknown SVM parameters {sorted(unknown)}")
     return SvmParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SvmDecisions:
+    """The classifier's output for the clusters of one scan.
+
+    Attributes:
+        probability: float32 (C,) P(person); NaN for clusters that failed the human-size
+            filter (never classified) and while the classifier is untrained.
+        person: bool (C,) probability >= the threshold.
+        threshold: the person probability threshold in use.
+        trained: the classifier had been trained when it judged this scan.
+    """
+
+    probability: np.ndarray
+    person: np.ndarray
+    threshold: float
+    trained: bool
+
+    def __len__(self) -> int:
+        return int(self.probability.shape[0])

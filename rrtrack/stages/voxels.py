@@ -14,6 +14,17 @@ import numpy as np
 from rrtrack.kernels.voxels import group_moments, unique_cells
 
 
+@dataclass(frozen=True, slots=True)
+class VoxelParams:
+    """The `[voxels]` section: voxelize's keyword arguments of the same names."""
+
+    # Reference code: a 0.2 m neighbourhood per supervoxel.
+    size_m: float = 0.2
+    min_points: int = 2
+    ground_normal_deg: float = 20.0
+    ground_max_height_m: float = 0.3
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Voxels:
     """Voxel statistics, one row per kept voxel.

@@ -15,8 +15,8 @@ jumping, partly hidden) and lies inside its gate; such objects come back marked
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -24,6 +24,9 @@ from scipy.optimize import linear_sum_assignment
 
 from rrtrack.tracking import motion
 from rrtrack.types import Boxes
+
+if TYPE_CHECKING:
+    from rrtrack.tracking.evidence import Detections, OcclusionScene
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,44 +157,24 @@ class Tracker:
         return Boxes(centers, sizes)
 
     def update(
-        self,
-        stamp_ns: int,
-        centers_xy: np.ndarray,
-        sizes_m: np.ndarray,
-        person: np.ndarray,
-        rescuable: np.ndarray,
-        *,
-        strong: np.ndarray | None = None,
-        upright: np.ndarray | None = None,
-        moving: np.ndarray | None = None,
-        needs_motion: np.ndarray | None = None,
-        learning: bool = False,
-        occlusion: Callable[[list[Track]], dict[int, bool]] | None = None,
+        self, detections: Detections, stamp_ns: int, *, learning: bool = False, scene: OcclusionScene | None = None,
     ) -> Association:
         """Associate this frame's objects with the (already predicted) tracks.
 
         Args:
-            centers_xy: float (M, 2) object positions.
-            sizes_m: float (M, 3) object box sizes.
-            person: bool (M,) objects the vote labelled person.
-            rescuable: bool (M,) background-labelled objects a confirmed track may keep.
-            strong: bool (M,) person objects confident enough to start and confirm a track (the
-                strict shape model agreed); defaults to `person`. Paper 3.3.1: tracking starts
-                only on high confidence, the track then carries the person through weaker scans.
-            upright: bool (M,) objects that look like an upright adult (release static tracks).
-            moving: bool (M,) objects seen moving this scan (release static tracks).
-            needs_motion: bool (M,) objects without evidence of motion (on unknown background);
-                tracks born from them start unreleased, as do all tracks born while `learning`.
-            learning: the background is still being learned.
-            occlusion: called once with the confirmed tracks left unmatched, returns which of
-                them are hidden behind something nearer (by id); only those are ray-traced.
+            detections: the scan's objects with the evidence the tracker weighs
+                (`tracking.evidence`): positions, sizes, person votes, rescue, upright, motion.
+            stamp_ns: the scan's time.
+            learning: the background is still being learned (tracks born now start
+                unreleased, as do tracks born from objects that `needs_motion`).
+            scene: the scan to ray-trace occlusion in: the confirmed tracks left unmatched are
+                checked for being hidden behind something nearer, and only those.
         """
         p = self.params
+        centers_xy, sizes_m, person, rescuable = detections.centers_xy, detections.sizes_m, detections.person, detections.rescuable
         m = centers_xy.shape[0]
-        strong = person if strong is None else strong & person
-        upright = np.zeros(m, bool) if upright is None else upright
-        moving = np.zeros(m, bool) if moving is None else moving
-        needs_motion = np.zeros(m, bool) if needs_motion is None else needs_motion
+        strong = detections.strong & person
+        upright, moving, needs_motion = detections.upright, detections.moving, detections.needs_motion
         track_of = np.full(m, -1, np.int32)
         kept = np.zeros(m, bool)
         taken = np.zeros(m, bool)
@@ -236,8 +219,8 @@ class Tracker:
         assign(tentative, strong)
         # Lifecycle.
         unmatched = [t for t in self.tracks if t.confirmed and t.track_id not in matched]
-        if occlusion is not None and unmatched:
-            self.set_occluded(occlusion(unmatched))
+        if scene is not None and unmatched:
+            self.set_occluded(scene.hidden(unmatched))
         survivors = []
         for t in self.tracks:
             t.age += 1

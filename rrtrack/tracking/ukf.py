@@ -14,7 +14,7 @@ from the sensor at the origin. Association is the reference's nearest neighbour 
 (detection, track) pair inside the Mahalanobis gate is scored by s^T S^-1 s + ln|S| (S the
 UKF's innovation covariance) and the cheapest pairs are taken greedily.
 
-Lifecycle (`bayestracking` `createTracks`, `pruneTracks` and `flobot_tracking.h`):
+Lifecycle (in the external repository LCAS/online_learning: `bayestracking` `createTracks`, `pruneTracks` and `flobot_tracking.h`):
 - birth: detections no track took start or extend a candidate sequence; a detection extends
   a candidate when it arrives no more than `birth_max_gap_s` after the candidate's last one
   and lies inside the gate of it (covariance 2R). A candidate of `birth_observations`
@@ -46,7 +46,7 @@ class UkfParams:
 
     Attributes:
         accel_std_mps2: white acceleration noise of the constant-velocity model
-            (`cv_noise_params` 1.4 in `object3d_detector_ol.yaml`).
+            (`cv_noise_params` 1.4 in LCAS/online_learning's `object3d_detector_ol.yaml`).
         bearing_std_rad: bearing noise of the polar observation. The shipped config is
             Cartesian with 0.1 m per axis; 0.03 rad is that 0.1 m across the line of sight at
             3.3 m, a middle range indoors (0.03 m at 1 m, 0.3 m at 10 m -- the paper's reason
@@ -363,6 +363,25 @@ def _polar_unscented_transform(sigmas: np.ndarray, Wm: np.ndarray, Wc: np.ndarra
     res = sigmas - zp
     res[:, 0] = (res[:, 0] + math.pi) % _TWO_PI - math.pi
     return zp, (res.T * Wc) @ res + noise_cov
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ClusterAssociation:
+    """What the UKF tracker did with each cluster of one scan.
+
+    Attributes:
+        track_id: int32 (C,) the track the cluster updated or started, -1 for none (not human
+            size, outside every gate, or a birth candidate).
+        person: bool (C,) the cluster is on a track reported as a person this scan.
+        gate_distance: float32 (C,) Mahalanobis distance to the track it updated, NaN otherwise.
+    """
+
+    track_id: np.ndarray
+    person: np.ndarray
+    gate_distance: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.track_id.shape[0])
 
 
 class _PolarUKF(UnscentedKalmanFilter):

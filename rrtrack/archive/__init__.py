@@ -1,0 +1,2 @@
+"""The rrtrack MCAP archive: one format (`format`), written by `rrtrack.sinks.archive.McapArchiveSink`
+and read back by `rrtrack.replay.read_archive`."""

@@ -1,0 +1,186 @@
+"""The run loop: source -> method -> sinks. What `rrtrack run`, `replay`, `eval --suite`, the demo,
+the benchmarks and a notebook all call.
+
+Two levels, as kiss-icp splits `KissICP.register_frame` from `OdometryPipeline.run`:
+
+* `track(source, method)` iterates `FrameResult`s: a source (a path or an opened reader), a
+  method (a name or a `methods.Method`), optionally a frame range; nothing is written.
+* `run(input, out_dir, ...)` is the whole job: it writes `tracks.csv`, `summary.json`,
+  `config.toml`, optionally the archive (`run.mcap`) and the Rerun record (`run.rrd`), and what
+  the method learned (the svm method's `svm_model.npz`), and returns the summary.
+
+    import rrtrack
+    for result in rrtrack.track("recording.mcap", "voting"):
+        print(result.frame.index, result.tracks.ids)
+    summary = rrtrack.run("recording.mcap", "out", method="svm", archive=True)
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+import uuid
+from collections.abc import Iterable, Iterator
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any, Protocol
+
+from rrtrack import config as config_mod
+from rrtrack.errors import ConfigError
+from rrtrack.io import open_source
+from rrtrack.io.prefetch import prefetch, prefetch_process
+from rrtrack.methods import make_method
+from rrtrack.methods.base import Method
+from rrtrack.sinks.summary import SummarySink
+from rrtrack.sinks.tracks_csv import TracksCsvSink
+from rrtrack.types import Frame, FrameResult
+
+
+class Sink(Protocol):
+    """What the run loop hands results to (a context manager in the loop's `with`)."""
+
+    def write(self, result: FrameResult) -> None: ...
+
+
+def frame_range(spec: str | None) -> tuple[int, int | None]:
+    """Parse `A:B` (either side may be empty): input frames A (inclusive) to B (exclusive).
+
+    Raises:
+        ConfigError: not integers, or an empty or negative range.
+    """
+    if not spec:
+        return 0, None
+    try:
+        a, _, b = spec.partition(":")
+        start = int(a) if a else 0
+        stop = int(b) if b else None
+    except ValueError as exc:
+        raise ConfigError("--frames", f"{spec!r} is not A:B with integers") from exc
+    if start < 0 or (stop is not None and stop <= start):
+        raise ConfigError("--frames", f"{spec!r} is an empty or negative range")
+    return start, stop
+
+
+def frames_of(reader: Any, *, frames: str | tuple[int, int | None] | None = None, prefetch_depth: int = 0) -> Iterator[Frame]:
+    """The reader's frames in a range, decoded ahead in another process (or a thread) when
+    `prefetch_depth` > 0: decoding then overlaps the method."""
+    start, stop = frame_range(frames) if frames is None or isinstance(frames, str) else frames
+
+    def frames_in() -> Iterator[Frame]:
+        return itertools.islice(reader.frames(), start, stop)
+
+    if prefetch_depth <= 0:
+        return frames_in()
+    if getattr(reader, "fork_safe", True):
+        return prefetch_process(frames_in, depth=prefetch_depth)
+    return prefetch(frames_in(), depth=prefetch_depth)  # a library that cannot be forked once open: a thread
+
+
+def track(source: str | Path | Any, method: str | Method = "voting", *, config: config_mod.Config | str | Path | None = None,
+          frames: str | tuple[int, int | None] | None = None, topic: str | None = None, fmt: str | None = None,
+          prefetch_depth: int = 0, sinks: Iterable[Sink] = ()) -> Iterator[FrameResult]:
+    """Every frame of a source through a method, as `FrameResult`s.
+
+    Args:
+        source: a recording's path (any input `rrtrack run` reads), or a reader from
+            `rrtrack.open_source`.
+        method: "voting", "svm", "hybrid", or a method object (`rrtrack.make_method`).
+        config: a `Config`, a TOML file's path, or None for the defaults (ignored when `method`
+            is an object: it has its own).
+        frames: input frames "A:B" or (A, B), B exclusive; None for all.
+        topic, fmt: the point-cloud topic and the reader, as `rrtrack run --topic / --format`.
+        prefetch_depth: frames decoded ahead in another process (0: decode in this one).
+        sinks: objects with `write(result)` that see every result before it is yielded.
+    """
+    reader = open_source(source, format=fmt, topic=topic) if isinstance(source, (str, Path)) else source
+    if isinstance(method, str):
+        cfg = config if isinstance(config, config_mod.Config) else config_mod.load(config)
+        method = make_method(method, cfg)
+    sinks = list(sinks)
+    for frame in frames_of(reader, frames=frames, prefetch_depth=prefetch_depth):
+        result = method.process(frame)
+        for sink in sinks:
+            sink.write(result)
+        yield result
+
+
+def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, topic: str | None = None,
+        config_path: str | Path | None = None, frames: str | None = None, quiet: bool = True, method: str = "voting",
+        prefetch_depth: int = 4, archive: bool = False, rrd: bool = False, viewer: bool = False, web: bool = False,
+        svm_model: str | Path | None = None, on_web_url: Any = None) -> dict[str, Any]:
+    """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
+
+    Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap,
+    `rrd` OUTDIR/run.rrd; `viewer` / `web` stream to a live Rerun viewer (`on_web_url(url)` is
+    called with the web viewer's address). Library callers get neither record by default (the
+    CLI turns both on). The svm method also writes its learned classifier to
+    OUTDIR/svm_model.npz (`svm_model` starts from a saved one).
+
+    Raises:
+        ConfigError: an unknown method, a bad frame range or configuration.
+        RrtrackError: an input that cannot be read (see `rrtrack.errors`).
+    """
+    out_dir = Path(out_dir)
+    cfg = config_mod.load(config_path)
+    the_method = make_method(method, cfg, svm_model=svm_model)
+    reader = open_source(input_path, format=fmt, topic=topic)
+    info = reader.info()
+    start, stop = frame_range(frames)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.toml").write_text(config_mod.dumps(cfg))
+    total = next((t.count for t in info.topics if t.name == info.topic), None)
+    if total is not None:
+        total = max(0, (min(total, stop) if stop is not None else total) - start)
+    meta = {"input": str(input_path), "format": info.format, "topic": info.topic, "method": method,
+            "config": str(out_dir / "config.toml")}
+    recording_id = str(uuid.uuid4())  # shared by run.rrd and run.mcap: a replay rebuilds the same record
+    with ExitStack() as stack:
+        summary = SummarySink(out_dir / "summary.json", meta=meta)
+        sinks: list[Sink] = [stack.enter_context(TracksCsvSink(out_dir / "tracks.csv")), stack.enter_context(summary)]
+        archive_sink = None
+        if archive:
+            from rrtrack.sinks.archive import McapArchiveSink
+
+            archive_sink = stack.enter_context(McapArchiveSink(out_dir / "run.mcap", input_topic=info.topic or "/points",
+                                                               recording_id=recording_id))
+            sinks.append(archive_sink)
+        if rrd or viewer or web:
+            from rrtrack.sinks.rerun import RerunSink
+
+            rerun_sink = stack.enter_context(RerunSink(out_dir / "run.rrd" if rrd else None, spawn=viewer, serve_web=web,
+                                                       recording_id=recording_id))
+            if rerun_sink.web_url and on_web_url is not None:
+                on_web_url(rerun_sink.web_url)
+            sinks.append(rerun_sink)
+        bar = _progress(total, quiet)
+        try:
+            for _ in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
+                bar.update(1)
+        finally:
+            bar.close()
+            if archive_sink is not None:  # bandwidth as published (voting paper Table 4)
+                summary.meta["bandwidth"] = bandwidth(archive_sink.bytes_per_stage, summary)
+            the_method.save(out_dir)
+            summary.meta.update(the_method.summary())
+    return summary.summary()
+
+
+def _progress(total: int | None, quiet: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", desc="rrtrack run", disable=True if quiet else None, leave=False, file=sys.stderr)
+
+
+def bandwidth(bytes_per_stage: dict[str, list[int]], summary: SummarySink) -> dict[str, object]:
+    """Mean bytes per frame and per second of each stage's archived output, against the raw cloud."""
+    out: dict[str, object] = {}
+    s = summary.summary()
+    duration = float(s["duration_s"]) or 0.0
+    rate = (summary.frames - 1) / duration if duration > 0 else 10.0
+    raw = bytes_per_stage.get("input")
+    raw_mean = sum(raw) / len(raw) if raw else 0.0
+    for name, values in bytes_per_stage.items():
+        mean = sum(values) / len(values) if values else 0.0
+        out[name] = {"bytes_per_frame": round(mean, 1), "bytes_per_s": round(mean * rate, 1),
+                     "share_of_input": round(mean / raw_mean, 6) if raw_mean else None}
+    return out

@@ -1,0 +1,130 @@
+"""What the Rerun sink's views share: class ids and colours, typed arrow columns, empty batches, series."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+# -- class ids (one annotation context at `world`) ------------------------------------------------
+BACKGROUND, FOREGROUND, IN_ROI, IN_OBJECT, ON_PERSON = 0, 1, 2, 3, 4
+ROI_MOTION, ROI_PREDICTED = 10, 11
+OBJECT_BACKGROUND, OBJECT_PERSON, OBJECT_KEPT = 20, 21, 22
+VOTE_BACKGROUND, VOTE_PERSON, VOTE_ABSTAIN = 30, 31, 32
+TRACK = 40
+# Clusters of the online-SVM method, by what became of them.
+CLUSTER_NOT_HUMAN_SIZE, CLUSTER_UNCLASSIFIED, CLUSTER_NOT_PERSON, CLUSTER_PERSON, CLUSTER_ON_PERSON_TRACK = 50, 51, 52, 53, 54
+
+CLASSES: tuple[tuple[int, str, tuple[int, int, int]], ...] = (
+    (BACKGROUND, "background", (105, 110, 120)),
+    (FOREGROUND, "foreground", (235, 200, 70)),
+    (IN_ROI, "in ROI", (255, 140, 40)),
+    (IN_OBJECT, "in an object", (90, 160, 255)),
+    (ON_PERSON, "on a person", (60, 230, 110)),
+    (ROI_MOTION, "motion ROI", (255, 140, 40)),
+    (ROI_PREDICTED, "predicted ROI", (190, 110, 255)),
+    (OBJECT_BACKGROUND, "object: background", (170, 175, 190)),
+    (OBJECT_PERSON, "object: person", (60, 230, 110)),
+    (OBJECT_KEPT, "object: person kept by its track", (255, 225, 40)),
+    (VOTE_BACKGROUND, "vote: background", (235, 70, 60)),
+    (VOTE_PERSON, "vote: person", (60, 230, 110)),
+    (VOTE_ABSTAIN, "vote: abstain", (150, 150, 150)),
+    (TRACK, "track", (0, 200, 255)),
+    (CLUSTER_NOT_HUMAN_SIZE, "cluster: not human size", (125, 130, 150)),
+    (CLUSTER_UNCLASSIFIED, "cluster: human size, not classified (untrained)", (200, 170, 255)),
+    (CLUSTER_NOT_PERSON, "cluster: classified not a person", (235, 70, 60)),
+    (CLUSTER_PERSON, "cluster: classified a person", (60, 230, 110)),
+    (CLUSTER_ON_PERSON_TRACK, "cluster: person by its track (own P below threshold)", (255, 225, 40)),
+)
+
+# Distinct colours for objects and tracks (tab20-like), indexed by object row / track id.
+PALETTE = np.array([
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+    (227, 119, 194), (188, 189, 34), (23, 190, 207), (174, 199, 232), (255, 187, 120), (152, 223, 138),
+    (255, 152, 150), (197, 176, 213), (196, 156, 148), (247, 182, 210), (219, 219, 141), (158, 218, 229),
+], np.uint8)
+
+F32 = pa.float32()
+Z3 = np.zeros((0, 3), np.float32)
+SEGMENT_RADIUS_M = 0.025  # the points of each object / cluster, over the raw scan's 0.012
+# ROIs and objects as bare edges, so the points inside stay visible; tracks lightly filled.
+WIRE = rr.components.FillMode.MajorWireframe
+VEILED = rr.components.FillMode.TransparentFillMajorWireframe
+
+
+@dataclass(frozen=True, slots=True)
+class Membership:
+    """What became of a frame's points under one method's records (the scan's class ids).
+
+    Attributes:
+        foreground: bool (N,) or None: points the background model does not explain.
+        roi_index: int32 (K,) the points the method examined (ROIs; the svm method's height band).
+        point_object: int32 (K,) or None: the object / cluster of each of those points, -1 for none.
+        person: bool (M,) or None: the final person decision of each object / cluster.
+    """
+
+    foreground: np.ndarray | None
+    roi_index: np.ndarray
+    point_object: np.ndarray | None
+    person: np.ndarray | None
+
+
+# Empty batches set only the instance-defining components. Not `from_fields(clear_unset=True)`:
+# that also logs an empty `colors`, which the viewer (0.41) keeps on later frames and then
+# ignores the class ids' annotation colours (seen: motion ROIs drawn in the entity's
+# fallback colour). With zero instances, the other components have nothing to apply to.
+def no_boxes() -> rr.Boxes3D:
+    return rr.Boxes3D(centers=Z3, half_sizes=Z3)
+
+
+def no_points() -> rr.Points3D:
+    return rr.Points3D(Z3)
+
+
+def arr(a: np.ndarray | None, m: int, dtype: pa.DataType = F32) -> pa.Array:
+    """A typed arrow array (typed even when empty, so the component keeps one type); zeros for None."""
+    if a is None:
+        return pa.array(np.zeros(m, dtype.to_pandas_dtype()), dtype)
+    return pa.array(np.asarray(a, dtype.to_pandas_dtype()), dtype)
+
+
+def nullable(a: np.ndarray | None, m: int) -> pa.Array:
+    """float32 values with NaN as null ("none": not classified, no gate). Null rather than NaN
+    also keeps two records of the same results equal (`rerun rrd compare` finds NaN != NaN)."""
+    if a is None:
+        return pa.array(np.zeros(m, np.float32), F32)
+    v = np.asarray(a, np.float32)
+    nan = np.isnan(v)
+    # Zero under the nulls: the comparison looks at the value buffer too.
+    return pa.array(np.where(nan, np.float32(0), v), F32, mask=nan)
+
+
+def markdown(text: str) -> rr.TextDocument:
+    return rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN)
+
+
+class Series:
+    """Time series under stable entity paths: a path's style is logged once, static, before its first value."""
+
+    def __init__(self, rec: rr.RecordingStream) -> None:
+        self.rec = rec
+        self._styled: set[str] = set()
+
+    def line(self, path: str, value: float, *, color: tuple[int, int, int] | None = None) -> None:
+        """One value of a line series named after the path's last part."""
+        if path not in self._styled:
+            name = path.rsplit("/", 1)[-1]
+            self._style(path, rr.SeriesLines(names=name) if color is None else rr.SeriesLines(names=name, colors=[color]))
+        self.rec.log(path, rr.Scalars(value))
+
+    def marker(self, path: str, value: float, style: rr.SeriesPoints) -> None:
+        """One value of a series drawn as markers in `style`."""
+        if path not in self._styled:
+            self._style(path, style)
+        self.rec.log(path, rr.Scalars(value))
+
+    def _style(self, path: str, style: rr.SeriesLines | rr.SeriesPoints) -> None:
+        self._styled.add(path)
+        self.rec.log(path, style, static=True)

@@ -1,0 +1,212 @@
+"""What the voting tracker learns about each object beyond its vote: the evidence it acts on.
+
+The voting paper's tracker (3.3.4) confirms, keeps and drops tracks from the classifiers'
+votes. rrtrack's tracker also weighs, per object of a scan:
+
+* **rescue**: a background-voted object a confirmed track may keep (a person crouching or
+  half hidden still gets a shape or normals vote, and stays human-sized);
+* **upright**: an object that looks like an upright adult (releases a track born without
+  evidence of motion, see `TrackerParams.upright_release_frames`);
+* **motion**: the object came into pixels that saw something farther a few scans ago;
+* **unknown background**: most of the object lies where the background model knows nothing
+  (it may have stood there all along, so it must show motion before it is reported);
+* **occlusion**: a track left unmatched whose body is hidden behind something nearer (the
+  paper's shade tracing, 3.3.3, applied to tracks) is kept, not dropped;
+* **protection**: pixels inside a live track's box never adapt into the background.
+
+Each is a function of arrays; `Detections` bundles them for `Tracker.update`, and the scene the
+tracker ray-traces occlusion in is passed as data (`OcclusionScene`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from rrtrack.kernels.image import cone_counts, nearer_than_model
+from rrtrack.stages.classify import PERSON
+from rrtrack.stages.roi import inside_any
+from rrtrack.tracking.tracker import TrackerParams
+from rrtrack.types import Boxes
+
+if TYPE_CHECKING:
+    from rrtrack.stages.classify import Votes
+    from rrtrack.stages.segments import Objects
+    from rrtrack.tracking.tracker import Track
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingParams:
+    """The voting tracker and the evidence it weighs (config section `tracking`)."""
+
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    # The sensor sees a body's near surface: its centroid sits this far in front of the body axis.
+    surface_bias_m: float = 0.08
+    # A confirmed track keeps a background-voted object inside its gate when the shape or the
+    # normals classifier voted person and the object is still this human-like:
+    rescue_max_top_m: float = 2.3
+    rescue_max_major_m: float = 1.5
+    rescue_min_points: int = 10
+    # "Upright adult" (releases a track born without motion, see TrackerParams): head at least
+    # this high (the highest return plus one beam gap at its range) and at least this many times
+    # as tall as wide. A trade-off, stated: a person who
+    # stands still from the first scan is indistinguishable from furniture of their shape
+    # except by height; 1.6 m keeps most standing adults and drops the 1.5 m person-shaped
+    # objects found in real rooms (Jaemin seq C). Shorter static people wait until they move.
+    upright_min_top_m: float = 1.6
+    upright_min_ratio: float = 2.0
+    # ... and clearly not rectilinear: a cabinet of a person's size shows faces at right angles
+    # (box share 0.55-0.9 measured on the simulated offices), a person 0.05-0.5.
+    upright_max_box_share: float = 0.5
+    # Motion evidence for tracks born without it: a share of the object's points nearer than
+    # the same pixels `motion_lag_frames` scans before, by at least motion_min_m.
+    motion_lag_frames: int = 3
+    motion_min_m: float = 0.2
+    motion_min_share: float = 0.3
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Detections:
+    """The objects of one scan as the voting tracker sees them (M rows, floor frame).
+
+    Attributes:
+        centers_xy: float64 (M, 2) body positions (centroid pushed back by the surface bias).
+        sizes_m: float (M, 3) box length, width and top height.
+        person: bool (M,) the vote said person.
+        rescuable: bool (M,) background-voted objects a confirmed track may keep.
+        strong: bool (M,) person objects confident enough to start and confirm a track (the
+            strict shape model agreed). Paper 3.3.1: tracking starts only on high confidence.
+        upright: bool (M,) looks like an upright adult.
+        moving: bool (M,) seen moving this scan.
+        needs_motion: bool (M,) on unknown background: no evidence of motion yet.
+    """
+
+    centers_xy: np.ndarray
+    sizes_m: np.ndarray
+    person: np.ndarray
+    rescuable: np.ndarray
+    strong: np.ndarray
+    upright: np.ndarray
+    moving: np.ndarray
+    needs_motion: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.centers_xy.shape[0])
+
+    @classmethod
+    def of(cls, centers_xy: np.ndarray, sizes_m: np.ndarray, person: np.ndarray, rescuable: np.ndarray | None = None, *,
+           strong: np.ndarray | None = None, upright: np.ndarray | None = None, moving: np.ndarray | None = None,
+           needs_motion: np.ndarray | None = None) -> Detections:
+        """Detections with the optional evidence defaulted: strong = person, the rest False."""
+        m = centers_xy.shape[0]
+        none = np.zeros(m, bool)
+        return cls(centers_xy, sizes_m, person, none if rescuable is None else rescuable,
+                   person if strong is None else strong, none if upright is None else upright,
+                   none if moving is None else moving, none if needs_motion is None else needs_motion)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class OcclusionScene:
+    """The scan a tracker ray-traces hidden tracks in.
+
+    Attributes:
+        points: float32 (N, 3) the scan in the floor frame (z up from the floor).
+        sensor_height_m: the sensor's height above the floor.
+    """
+
+    points: np.ndarray
+    sensor_height_m: float
+
+    def hidden(self, tracks: list[Track]) -> dict[int, bool]:
+        """Which of `tracks` are hidden: rays from the sensor towards the track's body end on
+        something nearer (voting paper 3.3.3's shade tracing, applied to the tracker)."""
+        h = self.sensor_height_m
+        rows = []
+        for t in tracks:
+            x, y = t.xy if t.hidden_misses == 0 else t.last_seen_xy
+            rt = max(float(np.hypot(x, y)), 0.3)
+            # a cone 0.3 m either side of the body, from 0.3 m above the floor to its top
+            rows.append([x, y, rt, np.cos(np.arctan2(0.3, rt)), (0.3 - h) / rt, (max(t.size_m[2], 1.0) - h) / rt, rt - 0.4])
+        counts = cone_counts(self.points, h, np.array(rows, np.float64))
+        return {t.track_id: bool(c[0] >= 5 and c[1] >= 0.5 * c[0]) for t, c in zip(tracks, counts)}
+
+
+def detections(objects: Objects, votes: Votes, params: TrackingParams, *, vertical_step_rad: float,
+               moving: np.ndarray, needs_motion: np.ndarray) -> Detections:
+    """The tracker's view of a scan's objects and votes (module docstring)."""
+    centers = objects.centroids[:, :2].astype(np.float64)
+    if len(objects):
+        radial = centers / np.maximum(np.linalg.norm(centers, axis=1, keepdims=True), 1e-6)
+        centers = centers + params.surface_bias_m * radial
+    sizes = np.column_stack([objects.sizes[:, :2], objects.maxs[:, 2]]) if len(objects) else np.zeros((0, 3))
+    # Shade alone cannot carry an object: it only judges completed shapes.
+    any_person_vote = (votes.shape == PERSON) | (votes.normals == PERSON)
+    rescuable = (~votes.label & any_person_vote & (objects.maxs[:, 2] <= params.rescue_max_top_m)
+                 & (objects.major_m <= params.rescue_max_major_m) & (objects.n_points >= params.rescue_min_points))
+    # The head may lie up to one beam gap above the highest return: r tan(beam step).
+    beam_gap = objects.range_m * np.tan(vertical_step_rad)
+    upright = ((votes.shape == PERSON) & (votes.normals == PERSON)
+               & (objects.maxs[:, 2] + beam_gap >= params.upright_min_top_m)
+               & (votes.height_m >= params.upright_min_ratio * objects.major_m) & (votes.box_share < params.upright_max_box_share))
+    return Detections(centers, sizes, votes.label, rescuable, (votes.shape == PERSON) & votes.label, upright, moving,
+                      needs_motion)
+
+
+def moving(objects: Objects, row: np.ndarray, col: np.ndarray, range_m: np.ndarray, recent_images: list[np.ndarray],
+           params: TrackingParams, *, neighbour_cols: int) -> np.ndarray:
+    """bool (M,): objects a share of whose points are in front of what their pixels saw
+    `motion_lag_frames` scans ago -- the object came into those pixels, i.e. it moved.
+
+    Only points *nearer* than before count: pixels a mover uncovers show something farther
+    (disocclusion), which is not motion of the object seen there now.
+
+    Args:
+        objects: the scan's objects (`point_object` indexes the ROI points).
+        row, col, range_m: the ROI points' pixels and ranges.
+        recent_images: the last range images, oldest first.
+    """
+    m = len(objects)
+    if m == 0 or len(recent_images) < params.motion_lag_frames:
+        return np.zeros(m, bool)
+    before = recent_images[0]
+    sel = objects.point_object >= 0
+    # Nearer than the pixel *and its azimuth neighbours* saw: depth edges jitter by a column.
+    margin = np.full(int(sel.sum()), params.motion_min_m, np.float32)
+    came = nearer_than_model(row[sel], col[sel], range_m[sel], before, margin, neighbours=max(1, neighbour_cols))
+    share = np.bincount(objects.point_object[sel], came.astype(float), m) / np.maximum(
+        np.bincount(objects.point_object[sel], minlength=m), 1)
+    return share >= params.motion_min_share
+
+
+def on_unknown_background(objects: Objects, row: np.ndarray, col: np.ndarray, model_m: np.ndarray | None) -> np.ndarray:
+    """bool (M,): objects most of whose points lie on pixels with no learned background.
+
+    Such an object differs from the model only because nothing was known there (it may
+    have stood there all along), not because it moved in front of known background.
+
+    Args:
+        model_m: the learned background range image (inf where unknown), None while learning.
+    """
+    m = len(objects)
+    if m == 0 or model_m is None:
+        return np.ones(m, bool)
+    sel = objects.point_object >= 0
+    unknown = np.isinf(model_m[row[sel], col[sel]])
+    share = np.bincount(objects.point_object[sel], unknown.astype(float), m) / np.maximum(
+        np.bincount(objects.point_object[sel], minlength=m), 1)
+    return share > 0.5
+
+
+def protected_pixels(pts: np.ndarray, row: np.ndarray, col: np.ndarray, shape: tuple[int, int],
+                     tracks: list[Track]) -> np.ndarray:
+    """bool (rows, cols): pixels of points inside any live track's box: these never adapt into background."""
+    protected = np.zeros(shape, bool)
+    if not tracks:
+        return protected
+    boxes = Boxes(np.array([[*t.xy, 0.0] for t in tracks], np.float32),
+                  np.array([[t.size_m[0] + 0.6, t.size_m[1] + 0.6, 10.0] for t in tracks], np.float32))
+    inside = inside_any(pts, boxes)
+    protected[row[inside], col[inside]] = True
+    return protected
