@@ -100,7 +100,7 @@ class VotingMethod(Method):
             st.output_bytes = roi_index.size * POINT_BYTES
         roi_pts = scan.pts[roi_index]
         with timer("voxels") as st:
-            voxels = self._voxels(frame, scan, roi_index)
+            voxels = self._voxels(frame, scan, roi_index, roi_pts)
             st.output_bytes = len(voxels) * BOX_BYTES
         with timer("segments") as st:
             if not self.config.segments.use_intensity:
@@ -108,7 +108,7 @@ class VotingMethod(Method):
             objects = self._segments(voxels, roi_pts)
             st.output_bytes = len(objects) * BOX_BYTES
         with timer("classify") as st:
-            votes = self._classify(objects, voxels, scan, roi_index)
+            votes = self._classify(objects, voxels, scan, roi_index, roi_pts)
             st.output_bytes = len(votes) * 8
         with timer("tracker") as st:
             association = self._track(frame, scan, roi_index, objects, votes, learning)
@@ -184,11 +184,11 @@ class VotingMethod(Method):
                                   neighbours=bg.neighbour_cols)
         return roi_mask | (scan.usable & moved)
 
-    def _voxels(self, frame: Frame, scan: ScanPoints, roi_index: np.ndarray) -> Voxels:
-        """Voxels of the ROI points with their normals (paper 3.2)."""
+    def _voxels(self, frame: Frame, scan: ScanPoints, roi_index: np.ndarray, roi_pts: np.ndarray) -> Voxels:
+        """Voxels of the ROI points (`roi_pts`, floor frame) with their normals (paper 3.2)."""
         v = self.config.voxels
         intensity = frame.intensity[roi_index] if frame.intensity is not None else None
-        return voxelize(scan.pts[roi_index], intensity, rows=scan.row[roi_index], size_m=v.size_m, min_points=v.min_points,
+        return voxelize(roi_pts, intensity, rows=scan.row[roi_index], size_m=v.size_m, min_points=v.min_points,
                         ground_normal_deg=v.ground_normal_deg, ground_max_height_m=v.ground_max_height_m)
 
     def _segments(self, voxels: Voxels, roi_pts: np.ndarray) -> Objects:
@@ -200,13 +200,14 @@ class VotingMethod(Method):
                        intensity_floor=s.intensity_floor, split_min_major_m=s.split_min_major_m,
                        split_bin_m=s.split_bin_m, split_valley_ratio=s.split_valley_ratio)
 
-    def _classify(self, objects: Objects, voxels: Voxels, scan: ScanPoints, roi_index: np.ndarray) -> Votes:
+    def _classify(self, objects: Objects, voxels: Voxels, scan: ScanPoints, roi_index: np.ndarray,
+                  roi_pts: np.ndarray) -> Votes:
         """The shape, normals and shade votes and their majority (paper 3.3)."""
         cfg, geometry, floor = self.config, self.geometry, self.floor
         assert geometry is not None and floor is not None
         view = SensorView(height_m=floor.sensor_height_m, max_elevation_rad=float(geometry.elevations_rad.max()),
                           min_elevation_rad=float(geometry.elevations_rad.min()))
-        return classify(objects, voxels, scan.pts[roi_index], point_range_m=scan.range_m[roi_index],
+        return classify(objects, voxels, roi_pts, point_range_m=scan.range_m[roi_index],
                         point_row=scan.row[roi_index], point_col=scan.col[roi_index], range_image_m=scan.image, view=view,
                         shape_params=cfg.shape, normals_params=cfg.normals, shade_params=cfg.shade)
 
