@@ -18,7 +18,9 @@ Two levels, as kiss-icp splits `KissICP.register_frame` from `OdometryPipeline.r
 from __future__ import annotations
 
 import itertools
+import signal
 import sys
+import threading
 import uuid
 from collections.abc import Iterable, Iterator
 from contextlib import ExitStack
@@ -116,9 +118,14 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     CLI turns both on). The svm method also writes its learned classifier to
     OUTDIR/svm_model.npz (`svm_model` starts from a saved one).
 
+    Ctrl-C or SIGTERM ends the run after the frame in hand (`StopRequest`): every output is
+    closed -- the archive finished, the `.rrd` and tracks.csv flushed, summary.json saying
+    `stopped` -- then a file run raises KeyboardInterrupt (a live run just returns).
+
     Raises:
         ConfigError: an unknown method, a bad frame range or configuration.
         RrtrackError: an input that cannot be read (see `rrtrack.errors`).
+        KeyboardInterrupt: the run was interrupted (after closing its outputs).
     """
     out_dir = Path(out_dir)
     cfg = config_mod.load(config_path)
@@ -153,16 +160,53 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                 on_web_url(rerun_sink.web_url)
             sinks.append(rerun_sink)
         bar = _progress(total, quiet)
+        stop_request = stack.enter_context(StopRequest(reader))
         try:
             for _ in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
                 bar.update(1)
+                if stop_request.signal is not None:  # every sink has this frame: a clean place to end
+                    break
         finally:
             bar.close()
+            if stop_request.signal is not None:
+                summary.meta["stopped"] = f"interrupted ({stop_request.signal}) after {summary.frames} frame(s)"
             if archive_sink is not None:  # bandwidth as published (voting paper Table 4)
                 summary.meta["bandwidth"] = bandwidth(archive_sink.bytes_per_stage, summary)
             the_method.save(out_dir)
             summary.meta.update(the_method.summary())
+    if stop_request.signal is not None and not getattr(reader, "live", False):
+        raise KeyboardInterrupt  # every output is closed and readable; the caller learns the run did not finish
     return summary.summary()
+
+
+class StopRequest:
+    """Ctrl-C or SIGTERM during a run, taken between frames: the frame being made is finished by
+    every sink, then the run ends (a second signal ends it at once). A live source is told to stop
+    waiting for packets. Signal handlers exist only in the main thread: elsewhere this does nothing.
+    """
+
+    def __init__(self, reader: Any) -> None:
+        self.reader = reader
+        self.signal: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+        stop = getattr(self.reader, "stop", None)
+        if callable(stop):
+            stop()
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
 
 
 def _progress(total: int | None, quiet: bool) -> Any:

@@ -8,6 +8,7 @@ re-raised in the consumer, in order, after the frames decoded before them.
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
@@ -95,9 +96,20 @@ def _from_shared(header):  # type: ignore[no-untyped-def]
     return Frame(stamp_ns=stamp_ns, frame_id=frame_id, index=index, shape=shape, **fields)
 
 
-def _produce_into(make_items, q, stop) -> None:  # type: ignore[no-untyped-def]
+def _produce_into(make_items, q, stop, parent_pid: int | None = None) -> None:  # type: ignore[no-untyped-def]
     from rrtrack.types import Frame
 
+    if parent_pid is not None:  # the forked decoder: it ends when the run does, even on kill -9
+        import signal
+
+        from rrtrack.children import die_with_parent
+
+        # The run (the parent) answers Ctrl-C and stops the decoder through `stop`; SIGTERM (the
+        # parent's terminate(), or its death) ends the decoder at once, whatever handler the
+        # parent had installed.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        die_with_parent(parent_pid)
     try:
         for item in make_items():
             if isinstance(item, Frame):
@@ -149,7 +161,7 @@ def prefetch_process(make_items, *, depth: int = 4) -> Iterator[T]:  # type: ign
         return
     q = ctx.Queue(maxsize=depth)
     stop = ctx.Event()
-    proc = ctx.Process(target=_produce_into, args=(make_items, q, stop), name="rrtrack-decode", daemon=True)
+    proc = ctx.Process(target=_produce_into, args=(make_items, q, stop, os.getpid()), name="rrtrack-decode", daemon=True)
     proc.start()
     try:
         while True:

@@ -331,12 +331,20 @@ def rerun_binary() -> Path:
     return Path(found)
 
 
+def _server_dies_with(parent_pid: int) -> Any:
+    """preexec_fn for the web server: it ends with rrtrack, even on kill -9 (`rrtrack.children`)."""
+    from rrtrack.children import die_with_parent
+
+    return lambda: die_with_parent(parent_pid)
+
+
 def _serve_web(grpc_port: int, web_port: int, *, timeout_s: float = 15.0) -> subprocess.Popen[bytes]:
     """Start `rerun --serve-web` bound to 127.0.0.1 and wait until its gRPC port accepts."""
     exe = rerun_binary()
     proc = subprocess.Popen([str(exe), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--hide-welcome-screen"],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=_server_dies_with(os.getpid()))
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
