@@ -21,9 +21,11 @@ import itertools
 import signal
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Iterable, Iterator
 from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -71,7 +73,7 @@ def frames_of(reader: Any, *, frames: str | tuple[int, int | None] | None = None
     def frames_in() -> Iterator[Frame]:
         return itertools.islice(reader.frames(), start, stop)
 
-    if prefetch_depth <= 0:
+    if prefetch_depth <= 0 or getattr(reader, "live", False):  # a live source has its own receiver and queue
         return frames_in()
     if getattr(reader, "fork_safe", True):
         return prefetch_process(frames_in, depth=prefetch_depth)
@@ -99,8 +101,15 @@ def track(source: str | Path | Any, method: str | Method = "voting", *, config: 
         cfg = config if isinstance(config, config_mod.Config) else config_mod.load(config)
         method = make_method(method, cfg)
     sinks = list(sinks)
+    live = bool(getattr(reader, "live", False))
+    dropped_seen = 0
     for frame in frames_of(reader, frames=frames, prefetch_depth=prefetch_depth):
         result = method.process(frame)
+        if live and (dropped := int(getattr(reader, "dropped_scans", 0))) > dropped_seen:
+            # Marked on the record: the frame after a gap says how many whole scans the input dropped.
+            result = replace(result, warnings=(*result.warnings, f"{dropped - dropped_seen} scan(s) dropped at the input "
+                                                                 "before this one (the method fell behind the sensor)"))
+            dropped_seen = dropped
         for sink in sinks:
             sink.write(result)
         yield result
@@ -109,7 +118,8 @@ def track(source: str | Path | Any, method: str | Method = "voting", *, config: 
 def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, topic: str | None = None,
         config_path: str | Path | None = None, frames: str | None = None, quiet: bool = True, method: str = "voting",
         prefetch_depth: int = 4, archive: bool = False, rrd: bool = False, viewer: bool = False, web: bool = False,
-        svm_model: str | Path | None = None, on_web_url: Any = None) -> dict[str, Any]:
+        svm_model: str | Path | None = None, on_web_url: Any = None, duration_s: float | None = None,
+        sensor: str | None = None) -> dict[str, Any]:
     """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
 
     Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap,
@@ -117,6 +127,10 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     called with the web viewer's address). Library callers get neither record by default (the
     CLI turns both on). The svm method also writes its learned classifier to
     OUTDIR/svm_model.npz (`svm_model` starts from a saved one).
+
+    A live source (`udp://`, `ouster://`) runs until Ctrl-C, SIGTERM, `duration_s` or the end
+    of `frames`; summary.json then also holds `live`: scans dropped at the input, packets lost,
+    junk packets, and the latency from a scan's last packet to its tracks written (median, p99).
 
     Ctrl-C or SIGTERM ends the run after the frame in hand (`StopRequest`): every output is
     closed -- the archive finished, the `.rrd` and tracks.csv flushed, summary.json saying
@@ -130,7 +144,7 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     out_dir = Path(out_dir)
     cfg = config_mod.load(config_path)
     the_method = make_method(method, cfg, svm_model=svm_model)
-    reader = open_source(input_path, format=fmt, topic=topic)
+    reader = open_source(input_path, format=fmt, topic=topic, **({"sensor": sensor} if sensor else {}))
     info = reader.info()
     start, stop = frame_range(frames)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -160,51 +174,87 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                 on_web_url(rerun_sink.web_url)
             sinks.append(rerun_sink)
         bar = _progress(total, quiet)
-        stop_request = stack.enter_context(StopRequest(reader))
+        stop_request = stack.enter_context(StopRequest(reader, duration_s=duration_s))
+        live = bool(getattr(reader, "live", False))
+        received = getattr(reader, "received_ns", None) if live else None
+        latency_ms: list[float] = []
         try:
-            for _ in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
+            for result in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
                 bar.update(1)
-                if stop_request.signal is not None:  # every sink has this frame: a clean place to end
+                if received is not None and (t := received.pop(result.frame.index, None)) is not None:
+                    latency_ms.append((time.monotonic_ns() - t) * 1e-6)  # last packet in -> every output written
+                if stop_request.reason is not None:  # every sink has this frame: a clean place to end
                     break
         finally:
             bar.close()
-            if stop_request.signal is not None:
-                summary.meta["stopped"] = f"interrupted ({stop_request.signal}) after {summary.frames} frame(s)"
+            if stop_request.reason is not None:
+                summary.meta["stopped"] = f"{stop_request.reason} after {summary.frames} frame(s)"
+            if live:
+                summary.meta["live"] = live_summary(reader, latency_ms)
             if archive_sink is not None:  # bandwidth as published (voting paper Table 4)
                 summary.meta["bandwidth"] = bandwidth(archive_sink.bytes_per_stage, summary)
             the_method.save(out_dir)
             summary.meta.update(the_method.summary())
-    if stop_request.signal is not None and not getattr(reader, "live", False):
+    if stop_request.interrupted and not live:
         raise KeyboardInterrupt  # every output is closed and readable; the caller learns the run did not finish
     return summary.summary()
 
 
+def live_summary(reader: Any, latency_ms: list[float]) -> dict[str, Any]:
+    """What a live source counted, and the latency of each scan (last packet received -> outputs written)."""
+    import numpy as np
+
+    lat = np.asarray(latency_ms, np.float64)
+    return {
+        "dropped_scans": int(getattr(reader, "dropped_scans", 0)),
+        "lost_packets": int(getattr(reader, "lost_packets", 0)),
+        "junk_packets": int(getattr(reader, "junk_packets", 0)),
+        "latency_ms": {"median": round(float(np.median(lat)), 3) if lat.size else None,
+                       "p99": round(float(np.percentile(lat, 99)), 3) if lat.size else None, "scans": int(lat.size)},
+    }
+
+
 class StopRequest:
-    """Ctrl-C or SIGTERM during a run, taken between frames: the frame being made is finished by
-    every sink, then the run ends (a second signal ends it at once). A live source is told to stop
-    waiting for packets. Signal handlers exist only in the main thread: elsewhere this does nothing.
+    """The end of a run asked for: Ctrl-C or SIGTERM, or `duration_s` elapsed.
+
+    Taken between frames: the frame being made is finished by every sink, then the run ends (a
+    second signal ends it at once). A live source is told to stop waiting for packets. Signal
+    handlers exist only in the main thread: elsewhere only the duration applies.
     """
 
-    def __init__(self, reader: Any) -> None:
+    def __init__(self, reader: Any, *, duration_s: float | None = None) -> None:
         self.reader = reader
-        self.signal: str | None = None
+        self.reason: str | None = None
+        self.interrupted = False
         self._previous: dict[int, Any] = {}
+        self._timer = threading.Timer(duration_s, self._request, args=(f"--duration {duration_s:g} s reached",)) \
+            if duration_s is not None else None
 
-    def _handle(self, signum: int, frame: object) -> None:
-        if self.signal is not None:
-            raise KeyboardInterrupt
-        self.signal = signal.Signals(signum).name
+    def _request(self, reason: str) -> None:
+        self.reason = self.reason or reason
         stop = getattr(self.reader, "stop", None)
         if callable(stop):
             stop()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.interrupted:
+            raise KeyboardInterrupt
+        self.interrupted = True
+        self.reason = f"interrupted ({signal.Signals(signum).name})"
+        self._request(self.reason)
 
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
             for signum in (signal.SIGINT, signal.SIGTERM):
                 self._previous[signum] = signal.signal(signum, self._handle)
+        if self._timer is not None:
+            self._timer.daemon = True
+            self._timer.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)
 

@@ -68,7 +68,7 @@ def test_a_signalled_file_run_closes_its_outputs(how: str, long_recording: Path,
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err.strip().endswith("rrtrack run: interrupted"), err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["stopped"] == f"interrupted ({how}) after {summary['frames']} frame(s)" and 20 <= summary["frames"] < 600
+    assert summary["stopped"] == f"interrupted ({how}) after {summary['frames']} frame(s)" and 15 <= summary["frames"] < 600
     frames = list(read_archive(out / "run.mcap"))  # finished: no damage warning
     assert len(frames) == summary["frames"]
     rows = (out / "tracks.csv").read_text().splitlines()
@@ -88,7 +88,7 @@ def test_kill_9_leaves_a_readable_archive_and_no_decoder(long_recording: Path, t
     assert _children_gone(children), "the forked decoder outlived kill -9 of its run"
     with pytest.warns(Warning, match="recovered"):
         frames = list(read_archive(out / "run.mcap"))
-    assert len(frames) >= 20
+    assert len(frames) >= 15  # about 20 written: the archive's size is only an estimate of its frames
 
 
 def test_sigterm_to_replay_web_stops_its_server(tmp_path: Path) -> None:
@@ -106,3 +106,14 @@ def test_sigterm_to_replay_web_stops_its_server(tmp_path: Path) -> None:
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=30)
     assert _children_gone([s.pid for s in server]), "the web server outlived SIGTERM of replay --web"
+
+
+def test_duration_ends_a_run_cleanly(long_recording: Path, tmp_path: Path) -> None:
+    """--duration S: the run stops after about S seconds between frames, exit 0, summary.json says why."""
+    from rrtrack.cli.main import main
+
+    assert main(["run", str(long_recording), "-o", str(tmp_path), "--quiet", "--no-rrd", "--no-archive",
+                 "--duration", "1.5"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stopped"] == f"--duration 1.5 s reached after {summary['frames']} frame(s)"
+    assert 1 <= summary["frames"] < 600

@@ -20,6 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    "(OUTDIR/svm_model.npz of an earlier run) instead of the bundled seed")
     p.add_argument("--config", metavar="FILE", help="TOML file overriding any configuration field")
     p.add_argument("--frames", metavar="A:B", help="process input frames A (inclusive) to B (exclusive)")
+    p.add_argument("--duration", metavar="S", type=float,
+                   help="stop after S seconds (a live source runs until Ctrl-C, SIGTERM, --duration or --frames)")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--viewer", action="store_true", help="stream to a live Rerun viewer while running")
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1 while running")
@@ -35,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     s = runner.run(args.input, out, fmt=args.format, topic=args.topic, config_path=args.config, frames=args.frames,
                    quiet=args.quiet, method=args.method, archive=not args.no_archive, rrd=not args.no_rrd,
-                   viewer=args.viewer, web=args.web, svm_model=args.svm_model,
+                   viewer=args.viewer, web=args.web, svm_model=args.svm_model, duration_s=args.duration,
+                   sensor=getattr(args, "sensor", None),
                    on_web_url=lambda url: print(f"Rerun web viewer: {url}", file=sys.stderr))
     print(f"{s['frames']} frames at {s['hz']} Hz (pipeline median {s['pipeline_ms']['median']} ms/frame), "
           f"{s['tracks_total']} people tracked")
