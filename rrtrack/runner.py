@@ -119,12 +119,15 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         config_path: str | Path | None = None, frames: str | None = None, quiet: bool = True, method: str = "voting",
         prefetch_depth: int = 4, archive: bool = False, rrd: bool = False, viewer: bool = False, web: bool = False,
         svm_model: str | Path | None = None, on_web_url: Any = None, duration_s: float | None = None,
-        sensor: str | None = None) -> dict[str, Any]:
+        sensor: str | None = None, publish_port: int | None = None, publish_host: str = "127.0.0.1",
+        on_publish_url: Any = None, tracks_out: Any = None) -> dict[str, Any]:
     """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
 
     Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap,
     `rrd` OUTDIR/run.rrd; `viewer` / `web` stream to a live Rerun viewer (`on_web_url(url)` is
-    called with the web viewer's address). Library callers get neither record by default (the
+    called with the web viewer's address). `publish_port` serves the run live on a Foxglove
+    WebSocket server (`publish_host`, 127.0.0.1 by default; `on_publish_url(url, app_url)`), and
+    `tracks_out` ("-" for stdout, a path, or a stream) writes the tracks as JSON lines as they come. Library callers get neither record by default (the
     CLI turns both on). The svm method also writes its learned classifier to
     OUTDIR/svm_model.npz (`svm_model` starts from a saved one).
 
@@ -173,6 +176,18 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
             if rerun_sink.web_url and on_web_url is not None:
                 on_web_url(rerun_sink.web_url)
             sinks.append(rerun_sink)
+        live_sink = None
+        if publish_port is not None:
+            from rrtrack.sinks.foxglove_ws import FoxgloveServerSink
+
+            live_sink = stack.enter_context(FoxgloveServerSink(publish_host, publish_port, input_topic=info.topic or "/points"))
+            if on_publish_url is not None:
+                on_publish_url(live_sink.url, live_sink.app_url)
+            sinks.append(live_sink)
+        if tracks_out is not None:
+            from rrtrack.sinks.tracks_jsonl import TracksJsonlSink
+
+            sinks.append(stack.enter_context(TracksJsonlSink(tracks_out)))
         bar = _progress(total, quiet)
         stop_request = stack.enter_context(StopRequest(reader, duration_s=duration_s))
         live = bool(getattr(reader, "live", False))
@@ -193,6 +208,9 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                 summary.meta["live"] = live_summary(reader, latency_ms)
             if archive_sink is not None:  # bandwidth as published (voting paper Table 4)
                 summary.meta["bandwidth"] = bandwidth(archive_sink.bytes_per_stage, summary)
+            if live_sink is not None:  # ... and measured on the wire, for the clients subscribed
+                summary.meta["bandwidth_wire"] = bandwidth(live_sink.bytes_per_stage, summary)
+                summary.meta["wire_bytes_per_topic"] = live_sink.mean_bytes_per_frame()
             the_method.save(out_dir)
             summary.meta.update(the_method.summary())
     if stop_request.interrupted and not live:

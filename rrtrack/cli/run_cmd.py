@@ -27,6 +27,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1 while running")
     p.add_argument("--no-archive", action="store_true", help="do not write OUTDIR/run.mcap (the archive of every stage)")
     p.add_argument("--no-rrd", action="store_true", help="do not write OUTDIR/run.rrd")
+    p.add_argument("--publish", action="store_true",
+                   help="serve the run live to Foxglove over WebSocket (layout: blueprints/foxglove.json)")
+    p.add_argument("--publish-port", type=int, default=8765, metavar="PORT", help="--publish port (default 8765; 0: any free port)")
+    p.add_argument("--publish-host", default="127.0.0.1", metavar="HOST",
+                   help="--publish address (default 127.0.0.1, this machine only; 0.0.0.0 exposes it to the network)")
+    p.add_argument("--tracks-out", metavar="FILE",
+                   help="also write the tracks as JSON lines, one per frame, flushed as they come ('-': standard output)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -35,17 +42,22 @@ def run(args: argparse.Namespace) -> int:
     from rrtrack import runner
 
     out = Path(args.out)
+    # With the tracks on stdout, everything else goes to stderr.
+    say = sys.stderr if args.tracks_out == "-" else sys.stdout
     s = runner.run(args.input, out, fmt=args.format, topic=args.topic, config_path=args.config, frames=args.frames,
                    quiet=args.quiet, method=args.method, archive=not args.no_archive, rrd=not args.no_rrd,
                    viewer=args.viewer, web=args.web, svm_model=args.svm_model, duration_s=args.duration,
-                   sensor=getattr(args, "sensor", None),
+                   sensor=getattr(args, "sensor", None), tracks_out=args.tracks_out,
+                   publish_port=args.publish_port if args.publish else None, publish_host=args.publish_host,
+                   on_publish_url=lambda url, app: print(f"Foxglove WebSocket: {url} (or open {app})", file=sys.stderr),
                    on_web_url=lambda url: print(f"Rerun web viewer: {url}", file=sys.stderr))
     print(f"{s['frames']} frames at {s['hz']} Hz (pipeline median {s['pipeline_ms']['median']} ms/frame), "
-          f"{s['tracks_total']} people tracked")
+          f"{s['tracks_total']} people tracked", file=say)
     written = [out / n for n in ("tracks.csv", "summary.json", "config.toml", "run.mcap", "run.rrd") if (out / n).exists()]
-    print("wrote " + ", ".join(str(p) for p in written))
+    print("wrote " + ", ".join(str(p) for p in written), file=say)
     if (out / "run.rrd").exists():
-        print(f"open it with: rrtrack replay {out / 'run.rrd'}   (or replay the archive: rrtrack replay {out / 'run.mcap'})")
+        print(f"open it with: rrtrack replay {out / 'run.rrd'}   (or replay the archive: rrtrack replay {out / 'run.mcap'})",
+              file=say)
     for w in dict.fromkeys(str(w) for w in s.get("warnings", [])):  # type: ignore[union-attr]
         if "background learned" not in w:
             print(f"warning: {w}", file=sys.stderr)
