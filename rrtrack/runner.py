@@ -82,7 +82,7 @@ def frames_of(reader: Any, *, frames: str | tuple[int, int | None] | None = None
 
 def track(source: str | Path | Any, method: str | Method = "voting", *, config: config_mod.Config | str | Path | None = None,
           frames: str | tuple[int, int | None] | None = None, topic: str | None = None, fmt: str | None = None,
-          prefetch_depth: int = 0, sinks: Iterable[Sink] = ()) -> Iterator[FrameResult]:
+          sensor: str | None = None, prefetch_depth: int = 0, sinks: Iterable[Sink] = ()) -> Iterator[FrameResult]:
     """Every frame of a source through a method, as `FrameResult`s.
 
     Args:
@@ -92,11 +92,12 @@ def track(source: str | Path | Any, method: str | Method = "voting", *, config: 
         config: a `Config`, a TOML file's path, or None for the defaults (ignored when `method`
             is an object: it has its own).
         frames: input frames "A:B" or (A, B), B exclusive; None for all.
-        topic, fmt: the point-cloud topic and the reader, as `rrtrack run --topic / --format`.
+        topic, fmt, sensor: the point-cloud topic, the reader and the packets' sensor model, as
+            `rrtrack run --topic / --format / --sensor`.
         prefetch_depth: frames decoded ahead in another process (0: decode in this one).
         sinks: objects with `write(result)` that see every result before it is yielded.
     """
-    reader = open_source(source, format=fmt, topic=topic) if isinstance(source, (str, Path)) else source
+    reader = open_source(source, format=fmt, topic=topic, sensor=sensor) if isinstance(source, (str, Path)) else source
     if isinstance(method, str):
         cfg = config if isinstance(config, config_mod.Config) else config_mod.load(config)
         method = make_method(method, cfg)
@@ -119,7 +120,7 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         config_path: str | Path | None = None, frames: str | None = None, quiet: bool = True, method: str = "voting",
         prefetch_depth: int = 4, archive: bool = False, rrd: bool = False, viewer: bool = False, web: bool = False,
         svm_model: str | Path | None = None, on_web_url: Any = None, duration_s: float | None = None,
-        sensor: str | None = None, publish_port: int | None = None, publish_host: str = "127.0.0.1",
+        sensor: str | None = None, meta: str | Path | None = None, publish_port: int | None = None, publish_host: str = "127.0.0.1",
         on_publish_url: Any = None, tracks_out: Any = None) -> dict[str, Any]:
     """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
 
@@ -147,18 +148,21 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     out_dir = Path(out_dir)
     cfg = config_mod.load(config_path)
     the_method = make_method(method, cfg, svm_model=svm_model)
-    reader = open_source(input_path, format=fmt, topic=topic, **({"sensor": sensor} if sensor else {}))
-    info = reader.info()
+    reader = open_source(input_path, format=fmt, topic=topic, sensor=sensor, meta=meta)
+    live = bool(getattr(reader, "live", False))
+    info = reader.info()  # a live source binds its port here: a port in use fails before anything is written
     start, stop = frame_range(frames)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.toml").write_text(config_mod.dumps(cfg))
-    total = next((t.count for t in info.topics if t.name == info.topic), None)
+    total = None if live else next((t.count for t in info.topics if t.name == info.topic), None)
     if total is not None:
         total = max(0, (min(total, stop) if stop is not None else total) - start)
     meta = {"input": str(input_path), "format": info.format, "topic": info.topic, "method": method,
             "config": str(out_dir / "config.toml")}
     recording_id = str(uuid.uuid4())  # shared by run.rrd and run.mcap: a replay rebuilds the same record
     with ExitStack() as stack:
+        if callable(getattr(reader, "close", None)):  # a live source's socket and receiver thread
+            stack.callback(reader.close)
         summary = SummarySink(out_dir / "summary.json", meta=meta)
         sinks: list[Sink] = [stack.enter_context(TracksCsvSink(out_dir / "tracks.csv")), stack.enter_context(summary)]
         archive_sink = None
@@ -190,7 +194,6 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
             sinks.append(stack.enter_context(TracksJsonlSink(tracks_out)))
         bar = _progress(total, quiet)
         stop_request = stack.enter_context(StopRequest(reader, duration_s=duration_s))
-        live = bool(getattr(reader, "live", False))
         received = getattr(reader, "received_ns", None) if live else None
         latency_ms: list[float] = []
         try:

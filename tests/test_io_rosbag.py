@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import get_types_from_msg
 
-from rrtrack.errors import CorruptInputError, EmptyInputError, InputWarning, TopicError
+from rrtrack.errors import ConfigError, CorruptInputError, EmptyInputError, InputWarning, TopicError
 from rrtrack.io import open_source
 from rrtrack.io.rosbag import RosbagReader, RosbagWriter, topic_note, write_rosbag1, write_rosbag2
 from rrtrack.types import Frame
@@ -180,9 +180,8 @@ def test_non_cloud_topic_requested(tmp_path: Path, kind: str) -> None:
     assert_same(list(RosbagReader(path).frames()), frames)
 
 
-def test_packet_topic_without_clouds(tmp_path: Path) -> None:
-    """A bag of Velodyne packets: info() lists them with a note, frames() says packets, not points."""
-    path = tmp_path / "packets"
+def _write_packet_bag(path: Path, *, data: np.ndarray, with_cloud: bool = False) -> None:
+    """A ROS 2 bag of three VelodyneScan messages of two packets each (and a PointCloud2 topic)."""
     with RosbagWriter(path, ros_version=2) as writer:
         ts = writer.typestore
         ts.register(get_types_from_msg("builtin_interfaces/Time stamp\nuint8[1206] data", "velodyne_msgs/msg/VelodynePacket"))
@@ -192,21 +191,41 @@ def test_packet_topic_without_clouds(tmp_path: Path) -> None:
         packet, scan = ts.types["velodyne_msgs/msg/VelodynePacket"], ts.types["velodyne_msgs/msg/VelodyneScan"]
         for k in range(3):
             stamp = time(sec=1_700_000_000 + k, nanosec=0)
-            message = scan(header=header(stamp=stamp, frame_id="velodyne"), packets=[packet(stamp=stamp, data=np.zeros(1206, np.uint8))] * 2)
+            message = scan(header=header(stamp=stamp, frame_id="velodyne"), packets=[packet(stamp=stamp, data=data)] * 2)
             writer.write("/velodyne_packets", message, log_time_ns=(1_700_000_000 + k) * 1_000_000_000)
+        if with_cloud:
+            for frame in unorganized_frames(seed=5, n=2, points=50):
+                writer.write_frame("/velodyne_points", frame)
+
+
+def test_packet_topic_that_is_not_velodyne_data(tmp_path: Path) -> None:
+    """VelodyneScan topics are read as packets; packets that are not Velodyne data are refused in one line."""
+    path = tmp_path / "packets"
+    _write_packet_bag(path, data=np.zeros(1206, np.uint8))
     info = RosbagReader(path).info()
-    assert [(t.name, t.count, t.is_cloud) for t in info.topics] == [("/velodyne_packets", 3, False)]
-    assert "raw Velodyne packets, not points" in info.topics[0].note
-    assert info.topic is None
-    assert len(info.notes) == 1 and "packets, not points" in info.notes[0]
-    with pytest.raises(TopicError, match="no point-cloud topic.*raw Velodyne packets, not points"):
-        RosbagReader(path).frames()
+    assert [(t.name, t.count, t.is_cloud) for t in info.topics] == [("/velodyne_packets", 3, True)]
+    assert info.topics[0].note == "raw Velodyne packets, decoded by velodyne-decoder"
+    assert info.topic == "/velodyne_packets" and info.notes == []
+    with pytest.raises(CorruptInputError, match=r"packets:/velodyne_packets#0: packet 0 of the VelodyneScan is not a "
+                                                r"Velodyne data packet \(1206 bytes, first bytes 00000000\)$"):
+        list(RosbagReader(path).frames())
+
+
+def test_clouds_win_over_the_packets_they_came_from(tmp_path: Path) -> None:
+    """A bag with PointCloud2 and VelodyneScan topics reads the clouds; --topic picks the packets; --sensor needs them."""
+    path = tmp_path / "both"
+    _write_packet_bag(path, data=np.zeros(1206, np.uint8), with_cloud=True)
+    assert RosbagReader(path).info().topic == "/velodyne_points"
+    assert len(list(RosbagReader(path).frames())) == 2
+    assert RosbagReader(path, topic="/velodyne_packets").info().topic == "/velodyne_packets"
+    with pytest.raises(ConfigError, match=r"--sensor: applies to raw sensor packets; topic '/velodyne_points'"):
+        RosbagReader(path, sensor="vlp-16").frames()
 
 
 @pytest.mark.parametrize(
     ("msgtype", "expected"),
     [
-        ("velodyne_msgs/msg/VelodyneScan", "raw Velodyne packets, not points"),
+        ("velodyne_msgs/msg/VelodynePacket", "raw Velodyne packets, not points, and not the velodyne_msgs/VelodyneScan"),
         ("ouster_sensor_msgs/msg/PacketMsg", "raw Ouster packets, not points"),
         ("ouster_ros/msg/PacketMsg", "raw Ouster packets, not points"),
         ("pandar_msgs/msg/PandarScan", "raw Hesai/Pandar packets, not points"),
@@ -317,7 +336,7 @@ NEBULA = [
 @pytest.mark.real_data
 @pytest.mark.parametrize(("folder", "topic", "count"), NEBULA, ids=["vlp16", "vlp32"])
 def test_nebula_velodyne_packet_bags(folder: str, topic: str, count: int) -> None:
-    """Real nebula .db3 bags of VelodyneScan (no embedded definitions) are listed, not decoded."""
+    """Real nebula .db3 bags of VelodyneScan (no embedded definitions) are listed as packets and decoded."""
     bag = DATA / folder
     if not bag.is_dir():
         pytest.skip(f"real data not present: {bag}")
@@ -327,12 +346,9 @@ def test_nebula_velodyne_packet_bags(folder: str, topic: str, count: int) -> Non
         assert isinstance(reader, RosbagReader)
         info = reader.info()
         assert [(t.name, t.msgtype, t.count, t.is_cloud) for t in info.topics] == [
-            (topic, "velodyne_msgs/msg/VelodyneScan", count, False)
+            (topic, "velodyne_msgs/msg/VelodyneScan", count, True)
         ]
-        assert "packets, not points" in info.topics[0].note
-        assert info.topic is None
-        assert any("packets, not points" in n for n in info.notes)
-        with pytest.raises(TopicError, match="no point-cloud topic.*packets, not points"):
-            reader.frames()
-        with pytest.raises(TopicError, match="not a point cloud.*packets, not points"):
-            open_source(path, topic=topic).frames()
+        assert "decoded by velodyne-decoder" in info.topics[0].note
+        assert info.topic == topic and info.notes == []
+        frames = list(open_source(path, topic=topic).frames())
+        assert len(frames) == count and all(len(f) > 10_000 for f in frames)

@@ -11,6 +11,7 @@ import numpy as np
 from rrtrack.cli.common import add_input_arguments
 from rrtrack.errors import TopicError
 from rrtrack.io import SourceInfo, formats, open_source
+from rrtrack.io.velodyne import PacketSource
 
 
 @dataclass(slots=True)
@@ -22,6 +23,8 @@ class FrameStats:
     fields: tuple[str, ...] = ()
     shape: tuple[int, int] | None = None
     frame_id: str = ""
+    #: What decoding raw packets found (model, return mode, packets lost ...), or None.
+    packets: dict[str, object] | None = None
 
 
 def gather(reader: object) -> FrameStats:
@@ -31,6 +34,8 @@ def gather(reader: object) -> FrameStats:
         stats.stamps_ns.append(frame.stamp_ns)
         if not stats.fields:
             stats.fields, stats.shape, stats.frame_id = frame.fields, frame.shape, frame.frame_id
+    if isinstance(reader, PacketSource) and reader.packet_stats is not None:  # None: a bag's PointCloud2 topic
+        stats.packets = reader.packet_stats.as_dict()
     return stats
 
 
@@ -68,6 +73,8 @@ def describe(info: SourceInfo, stats: FrameStats | None, problem: str | None) ->
             duration_s=round(duration_s, 3),
             rate_hz=round((len(pts) - 1) / duration_s, 3) if duration_s > 0 else None,
         )
+        if stats.packets is not None:
+            out["packets"] = stats.packets
     else:
         out["frames"] = 0
     return out
@@ -77,8 +84,10 @@ def render(d: dict[str, object]) -> str:
     lines = [f"input     {d['input']}", f"format    {d['format']} ({formats()[str(d['format'])]})"]
     topics = d["topics"]
     assert isinstance(topics, list)
-    unit = {"pcd": "files", "arrays": "files", "ouster": "scans"}.get(str(d["format"]), "msgs")
+    default_unit = {"pcd": "files", "arrays": "files", "ouster": "scans", "velodyne-pcap": "packets"}.get(str(d["format"]), "msgs")
     for i, t in enumerate(topics):
+        # A pcap's data port counts full turns (its packets are in the type text).
+        unit = "full turns" if d["format"] == "velodyne-pcap" and t["point_cloud"] else default_unit
         mark = "  <- read" if t["name"] == d.get("topic") else ""
         kind = "" if t["point_cloud"] else "  (not a point cloud)"
         lines.append(f"{'topics' if i == 0 else '':<10}{t['name']}  {t['type']}  {t['messages']} {unit}{kind}{mark}")
@@ -94,6 +103,13 @@ def render(d: dict[str, object]) -> str:
         lines.append(f"fields    {' '.join(d['fields'])}{shape}")  # type: ignore[arg-type]
         rate = f"{d['rate_hz']:.2f} Hz" if d["rate_hz"] else "n/a"
         lines.append(f"duration  {d['duration_s']:.2f} s   rate {rate}")
+        packets = d.get("packets")
+        if isinstance(packets, dict):
+            said = f" (--sensor; the packets say {packets['packets_say']})" if "packets_say" in packets else ""
+            lines.append(f"model     Velodyne {str(packets['model']).upper()}{said}   returns {packets['return_mode']}")
+            port = f" on UDP port {packets['port']}" if "port" in packets else ""
+            lines.append(f"packets   {packets['packets']} decoded{port}, {packets['packets_lost']} lost (azimuth gaps), "
+                         f"{packets['partial_turns_dropped']} partial turn(s) dropped")
     if d.get("problem"):
         lines.append(f"problem   {d['problem']}")
     for note in d["notes"]:  # type: ignore[union-attr]
@@ -102,7 +118,7 @@ def render(d: dict[str, object]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    reader = open_source(args.input, format=args.format, topic=args.topic)
+    reader = open_source(args.input, format=args.format, topic=args.topic, sensor=args.sensor, meta=args.meta)
     info = reader.info()
     stats, problem = None, None
     try:

@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     s = runner.run(args.input, out, fmt=args.format, topic=args.topic, config_path=args.config, frames=args.frames,
                    quiet=args.quiet, method=args.method, archive=not args.no_archive, rrd=not args.no_rrd,
                    viewer=args.viewer, web=args.web, svm_model=args.svm_model, duration_s=args.duration,
-                   sensor=getattr(args, "sensor", None), tracks_out=args.tracks_out,
+                   sensor=args.sensor, meta=args.meta, tracks_out=args.tracks_out,
                    publish_port=args.publish_port if args.publish else None, publish_host=args.publish_host,
                    on_publish_url=lambda url, app: print(f"Foxglove WebSocket: {url} (or open {app})", file=sys.stderr),
                    on_web_url=lambda url: print(f"Rerun web viewer: {url}", file=sys.stderr))

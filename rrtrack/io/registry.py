@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from rrtrack.errors import EmptyInputError, InputNotFoundError, TopicError, UnknownFormatError
+from rrtrack.errors import ConfigError, EmptyInputError, InputNotFoundError, TopicError, UnknownFormatError
 from rrtrack.types import Frame
 
 
@@ -51,6 +51,8 @@ class Reader(ABC):
     """Base of every reader: `info()` for metadata, `frames()` for the lazy frame stream."""
 
     format_name: ClassVar[str]
+    #: Whether the reader decodes raw packets and takes `sensor=` (a model overriding the packets').
+    takes_sensor: ClassVar[bool] = False
     #: Whether `rrtrack run` may decode in a forked process once the reader is open.
     fork_safe: ClassVar[bool] = True
     description: ClassVar[str]
@@ -78,8 +80,10 @@ class Reader(ABC):
 
 _READERS: dict[str, type[Reader]] = {}
 # Detection order, independent of import order: specific containers before generic folders
-# (a ROS 2 bag folder is a folder with files in it, and so is a folder of .pcd files).
-_SNIFF_ORDER = ("mcap", "rosbag", "ouster", "pcd", "arrays")
+# (a ROS 2 bag folder is a folder with files in it, and so is a folder of .pcd files). The
+# Velodyne packet readers look at content: an MCAP of VelodyneScan only, a pcap of Velodyne
+# data packets; other MCAPs and pcaps go on to the PointCloud2 and Ouster readers.
+_SNIFF_ORDER = ("velodyne-mcap", "mcap", "rosbag", "velodyne-pcap", "ouster", "pcd", "arrays")
 
 
 def register(cls: type[Reader]) -> type[Reader]:
@@ -96,22 +100,46 @@ def formats() -> dict[str, str]:
 
 def _load_builtin_readers() -> None:
     # Imported for their @register side effect; deferred so `rrtrack.io.registry` stays light.
-    from rrtrack.io import arrays, mcap, ouster, pcd, rosbag  # noqa: F401
+    from rrtrack.io import arrays, mcap, ouster, pcd, rosbag, velodyne  # noqa: F401
 
 
-def open_source(path: str | Path, *, format: str | None = None, topic: str | None = None) -> Reader:
-    """The reader for `path`.
+def open_source(path: str | Path, *, format: str | None = None, topic: str | None = None,
+                sensor: str | None = None, meta: str | Path | None = None) -> Reader:
+    """The reader for `path`: a recording, or a live source.
 
     Args:
-        path: a file or folder.
+        path: a file or folder; or a live source: `udp://[HOST][:PORT]` (Velodyne packets,
+            `rrtrack.io.udp`), `ouster://HOSTNAME[:PORT]` (an Ouster sensor, `rrtrack.io.ouster_live`).
         format: a registered format name, overriding detection.
         topic: the point-cloud topic to read when the recording has several.
+        sensor: the model of a raw-packet recording (`rrtrack.io.velodyne.SENSORS`: "vlp-16",
+            ...), overriding what the packets say; only packet readers take it.
+        meta: `ouster://` only: the sensor's metadata json; the source then only listens on
+            the lidar port and never contacts the sensor.
 
     Raises:
         InputNotFoundError: `path` does not exist.
         EmptyInputError: `path` is an empty file or a folder with nothing in it.
         UnknownFormatError: no reader recognises `path`, or `format` is not a known name.
+        ConfigError: `sensor` is given for a reader of decoded clouds, or names no known model.
     """
+    url = str(path)
+    if url.startswith("udp://") or url.startswith("ouster://"):  # before Path(), which folds the //
+        if format is not None:
+            raise ConfigError("--format", f"not used with a live source ({url})")
+        if url.startswith("udp://"):
+            if meta is not None:
+                raise ConfigError("--meta", f"only used by ouster:// sources, not {url}")
+            from rrtrack.io.udp import VelodyneUdpSource
+
+            return VelodyneUdpSource(url, topic=topic, sensor=sensor)
+        if sensor is not None:
+            raise ConfigError("--sensor", f"an Ouster sensor describes itself (its metadata), not used with {url}")
+        from rrtrack.io.ouster_live import OusterLiveSource
+
+        return OusterLiveSource(url, meta=meta, topic=topic)
+    if meta is not None:
+        raise ConfigError("--meta", f"only used by ouster:// sources, not {url}")
     _load_builtin_readers()
     path = Path(path)
     if not path.exists():
@@ -123,17 +151,25 @@ def open_source(path: str | Path, *, format: str | None = None, topic: str | Non
     if format is not None:
         if format not in _READERS:
             raise UnknownFormatError(path, f"unknown --format {format!r}", "known: " + ", ".join(_READERS))
-        return _READERS[format](path, topic=topic)
+        return _make(_READERS[format], path, topic=topic, sensor=sensor)
     ordered = sorted(_READERS.values(), key=lambda c: (_SNIFF_ORDER + (c.format_name,)).index(c.format_name))
     for cls in ordered:
         if cls.sniff(path):
-            return cls(path, topic=topic)
+            return _make(cls, path, topic=topic, sensor=sensor)
     kind = "folder" if path.is_dir() else "file"
     raise UnknownFormatError(
         path,
         f"no reader recognises this {kind}",
         "known formats: " + ", ".join(_READERS) + "; use --format to choose one",
     )
+
+
+def _make(cls: type[Reader], path: Path, *, topic: str | None, sensor: str | None) -> Reader:
+    if sensor is None:
+        return cls(path, topic=topic)
+    if not cls.takes_sensor:
+        raise ConfigError("--sensor", f"applies to raw sensor packets; {path} is read as {cls.format_name} (decoded points)")
+    return cls(path, topic=topic, sensor=sensor)  # type: ignore[call-arg]  # packet readers take it
 
 
 def choose_topic(topics: Sequence[TopicInfo], requested: str | None, *, where: str | Path) -> str:

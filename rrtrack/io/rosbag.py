@@ -2,8 +2,11 @@
 
 Reading goes through `rosbags.highlevel.AnyReader`; `sensor_msgs/PointCloud2` messages are
 deserialised by rosbags and decoded by `rrtrack.io.pointcloud2` (the one PointCloud2 decoder).
-Topics holding raw sensor packets (Velodyne, Ouster, Hesai, ...) are listed with a note saying
-how to turn them into points: rrtrack does not decode packets.
+`velodyne_msgs/VelodyneScan` messages (raw Velodyne packets, one turn per message) are decoded
+by velodyne-decoder through `rrtrack.io.velodyne` (stamps and conventions: see there); when a
+bag holds both, the PointCloud2 topic is read unless `topic` names the packets. Topics holding
+other raw sensor packets (Ouster, Hesai, ...) are listed with a note saying how to turn them
+into points.
 
 Two rosbags lines are supported, 0.9.x (what ouster-sdk pins) and 0.11.x. Where they differ:
 
@@ -21,6 +24,7 @@ Two rosbags lines are supported, 0.9.x (what ouster-sdk pins) and 0.11.x. Where 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import heapq
 import inspect
 import json
@@ -38,7 +42,8 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
-from rrtrack.errors import CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning, TopicError
+from rrtrack.errors import ConfigError, CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning, TopicError
+from rrtrack.io import velodyne
 from rrtrack.io.pointcloud2 import ROS_DATATYPES, cloud_from_ros, decode_cloud, encode_cloud
 from rrtrack.io.registry import Reader, SourceInfo, TopicInfo, choose_topic, register
 from rrtrack.types import Frame
@@ -46,14 +51,16 @@ from rrtrack.types import Frame
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 # rosbags normalises ROS 1 names to the ROS 2 form; the bare ROS 1 name is accepted as well.
 CLOUD_MSGTYPES = frozenset({POINTCLOUD2, "sensor_msgs/PointCloud2"})
+PACKET_MSGTYPES = velodyne.VELODYNE_SCAN_TYPES
+_PACKET_NOTE = "raw Velodyne packets, decoded by velodyne-decoder"
 
 _TO_POINTCLOUD2 = "rrtrack reads sensor_msgs/PointCloud2"
 # (pattern on the message type, note shown to the user), first match wins.
 _NON_CLOUD_NOTES: tuple[tuple[re.Pattern[str], str], ...] = (
     (
         re.compile(r"^velodyne_msgs/"),
-        "raw Velodyne packets, not points: convert with the driver (velodyne_pointcloud / nebula) "
-        "to sensor_msgs/PointCloud2",
+        "raw Velodyne packets, not points, and not the velodyne_msgs/VelodyneScan rrtrack decodes: "
+        "convert with the driver (velodyne_pointcloud / nebula) to sensor_msgs/PointCloud2",
     ),
     (
         re.compile(r"^(ouster_ros|ouster_sensor_msgs|ouster_msgs)/(msg/)?\w*Packet"),
@@ -100,6 +107,12 @@ _ROS2_DEFAULT_STORE = Stores.ROS2_HUMBLE
 _ROS2_BAG_VERSION = 8
 
 
+@functools.cache
+def _ros2_default_typestore() -> Any:
+    """Humble's types plus velodyne_msgs, built once (AnyReader only reads its definitions)."""
+    return velodyne.register_velodyne_types(get_typestore(_ROS2_DEFAULT_STORE))
+
+
 def topic_note(msgtype: str) -> str:
     """Why a topic of this message type is not read as points, and how to get points ("" if none)."""
     for pattern, note in _NON_CLOUD_NOTES:
@@ -115,7 +128,7 @@ def _one_line(err: BaseException) -> str:
 
 
 @register
-class RosbagReader(Reader):
+class RosbagReader(Reader, velodyne.PacketSource):
     """ROS 1 `.bag` files and ROS 2 bag folders (`metadata.yaml` + `.db3` or `.mcap` storage).
 
     A ROS 2 bag may also be named by its `.db3` file or its `metadata.yaml`; its folder is read.
@@ -123,7 +136,17 @@ class RosbagReader(Reader):
     """
 
     format_name = "rosbag"
-    description = "ROS 1 .bag files and ROS 2 bag folders (.db3 / mcap storage) with sensor_msgs/PointCloud2"
+    description = ("ROS 1 .bag files and ROS 2 bag folders (.db3 / mcap storage) with sensor_msgs/PointCloud2 "
+                   "or velodyne_msgs/VelodyneScan")
+    takes_sensor = True
+
+    def __init__(self, path: Path, *, topic: str | None = None, sensor: str | None = None) -> None:
+        super().__init__(path, topic=topic)
+        self.sensor = sensor
+        if sensor is not None:
+            velodyne.sensor_model(sensor)  # an unknown name fails before the bag is opened
+        #: What decoding VelodyneScan packets found (None until a packet topic is read).
+        self.packet_stats: velodyne.PacketStats | None = None
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -152,7 +175,7 @@ class RosbagReader(Reader):
             )
         reader: AnyReader | None = None
         try:
-            reader = AnyReader([bag], default_typestore=get_typestore(_ROS2_DEFAULT_STORE) if is_ros2 else None)
+            reader = AnyReader([bag], default_typestore=_ros2_default_typestore() if is_ros2 else None)
             reader.open()
         except Exception as err:  # rosbags raises many kinds on damaged input; all mean "cannot open"
             # rosbags 0.9 leaves the file of a storage that failed to open unclosed.
@@ -172,8 +195,8 @@ class RosbagReader(Reader):
         for name, info in sorted(reader.topics.items()):
             # rosbags reports msgtype None when connections of one topic disagree.
             msgtype = info.msgtype or " | ".join(sorted({c.msgtype for c in info.connections}))
-            is_cloud = msgtype in CLOUD_MSGTYPES
-            note = "" if is_cloud else topic_note(msgtype)
+            is_cloud = msgtype in CLOUD_MSGTYPES or msgtype in PACKET_MSGTYPES
+            note = _PACKET_NOTE if msgtype in PACKET_MSGTYPES else "" if is_cloud else topic_note(msgtype)
             topics.append(TopicInfo(name=name, msgtype=msgtype, count=int(info.msgcount), is_cloud=is_cloud, note=note))
         return topics
 
@@ -191,7 +214,7 @@ class RosbagReader(Reader):
             topics = self._topics(reader)
         notes = []
         try:
-            topic = choose_topic(topics, self.requested_topic, where=self.path)
+            topic = self._choose(topics)
         except TopicError as err:
             topic = None
             notes.append(err.what + (f" ({err.why})" if err.why else ""))
@@ -212,15 +235,26 @@ class RosbagReader(Reader):
         """
         with self._open() as reader:
             topics = self._topics(reader)
-        topic = choose_topic(topics, self.requested_topic, where=self.path)
-        if next(t.count for t in topics if t.name == topic) == 0:
+        topic = self._choose(topics)
+        chosen = next(t for t in topics if t.name == topic)
+        if self.sensor is not None and chosen.msgtype not in PACKET_MSGTYPES:
+            raise ConfigError("--sensor", f"applies to raw sensor packets; topic {topic!r} of {self.path} is a {chosen.msgtype}")
+        if chosen.count == 0:
             raise EmptyInputError(self.path, f"topic {topic!r} has no messages")
         return self._stream(topic)
+
+    def _choose(self, topics: list[TopicInfo]) -> str:
+        """The topic to read; decoded clouds win over the packets they were made from."""
+        if self.requested_topic is None and any(t.msgtype in CLOUD_MSGTYPES for t in topics):
+            topics = [dataclasses.replace(t, is_cloud=False) if t.msgtype in PACKET_MSGTYPES else t for t in topics]
+        return choose_topic(topics, self.requested_topic, where=self.path)
 
     def _stream(self, topic: str) -> Iterator[Frame]:
         with self._open() as reader:
             connections = [c for c in reader.connections if c.topic == topic]
             messages = reader.messages(connections=connections)
+            decoder: velodyne.ScanDecoder | None = None
+            losses = velodyne.ScanLossCounter()
             index = 0
             while True:
                 where = f"{self.path}:{topic}#{index}"
@@ -243,8 +277,17 @@ class RosbagReader(Reader):
                 except Exception as err:
                     what = f"cannot deserialise the {connection.msgtype} message"
                     raise CorruptInputError(where, what, _one_line(err)) from err
-                cloud = cloud_from_ros(message, where=where)
-                yield decode_cloud(cloud, index=index, where=where, fallback_stamp_ns=int(log_time_ns))
+                if connection.msgtype in PACKET_MSGTYPES:
+                    if decoder is None:
+                        decoder = velodyne.ScanDecoder(self.sensor, where=f"{self.path}:{topic}")
+                        self.packet_stats = decoder.stats
+                    packets = velodyne.packets_of_scan(message)
+                    frame = velodyne.frame_of_packets(packets, message, decoder, index=index, where=where)
+                    decoder.stats.packets_lost = losses.add(packets)
+                    yield frame
+                else:
+                    cloud = cloud_from_ros(message, where=where)
+                    yield decode_cloud(cloud, index=index, where=where, fallback_stamp_ns=int(log_time_ns))
                 index += 1
 
 
