@@ -3,6 +3,7 @@
     rrtrack sim --list                                  the cases
     rrtrack sim case2 -o case2.mcap [--sensor vlp-16] [--seed 3] [--duration 10]
     rrtrack sim case2 --picture case2.png [--picture-time 4.5]   one sweep as a picture
+    rrtrack sim case2 --sensor vlp-16 --packets case2.pcap      raw VLP-16 UDP packets (+ case2.gt.csv)
     rrtrack sim all -o DIR [--picture DIR]              every case for both sensors
 """
 
@@ -35,6 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--height", default="1.2", metavar="M", help="sensor height above the floor, metres (default 1.2)")
     p.add_argument("--picture", metavar="PNG", help="also draw one sweep (a folder for 'all')")
     p.add_argument("--picture-time", metavar="S", default=None, help="time of the pictured sweep (default: the case's highlight)")
+    p.add_argument("--packets", metavar="PCAP", help="also (or only) write the raw VLP-16 UDP packets as a pcap "
+                   "(needs --sensor vlp-16; same scene, same ground truth)")
     p.add_argument("--list", action="store_true", help="list the cases and exit")
     return p
 
@@ -78,6 +81,21 @@ def _record(scenario: Scenario, out: Path) -> RecordingSummary:
     return summary
 
 
+def _packets(scenario: Scenario, pcap: Path, *, truth: bool) -> None:
+    from rrtrack.sim.packets import write_packets
+
+    if not pcap.parent.is_dir():
+        raise ConfigError(pcap, "output folder does not exist")
+    update, close = progress_bar(f"{scenario.case} packets")
+    try:
+        summary = write_packets(scenario, pcap, truth=truth, progress=update)
+    finally:
+        close()
+    csv = f" and {summary.csv_path}" if summary.csv_path is not None else ""
+    print(f"wrote {summary.pcap_path} ({summary.data_packets} VLP-16 data packets to port 2368, "
+          f"{summary.position_packets} position packets to port 8308, {summary.turns} turns){csv}")
+
+
 def _picture(scenario: Scenario, png: Path, time_s: float | None) -> None:
     from rrtrack.sim.render import draw_frame
     from rrtrack.sim.simulate import render_frame
@@ -102,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
     height = _number(args.height, "--height")
     picture_time = _number(args.picture_time, "--picture-time")
     if args.case == "all":
+        if args.packets is not None:
+            raise ConfigError("--packets", "packets are written for one case at a time", "name the case instead of 'all'")
         if args.output is None:
             raise ConfigError("-o", "'rrtrack sim all' needs -o DIR, the folder to write into")
         out_dir = Path(args.output)
@@ -120,10 +140,21 @@ def run(args: argparse.Namespace) -> int:
         return 0
     sensor = sensor_by_name(args.sensor or "os1-32", height or 1.2)
     scenario = build_case(args.case, sensor, seed=args.seed, duration_s=duration)
-    if args.output is None and args.picture is None:
-        raise ConfigError("-o", "nothing to write", "give -o FILE.mcap and/or --picture PNG")
+    if args.packets is not None and sensor.name != "vlp-16":
+        raise ConfigError("--packets", f"raw packets are simulated for the vlp-16 only, not the {sensor.name}",
+                          "add --sensor vlp-16")
+    if args.output is None and args.picture is None and args.packets is None:
+        raise ConfigError("-o", "nothing to write", "give -o FILE.mcap, --packets FILE.pcap and/or --picture PNG")
     if args.output is not None:
         _record(scenario, Path(args.output))
+    if args.packets is not None:
+        from rrtrack.sim.packets import packets_csv_path
+        from rrtrack.sim.record import truth_csv_path
+
+        pcap = Path(args.packets)
+        # The cloud recording already wrote this very CSV when both share a stem.
+        same_csv = args.output is not None and truth_csv_path(args.output).resolve() == packets_csv_path(pcap).resolve()
+        _packets(scenario, pcap, truth=not same_csv)
     if args.picture is not None:
         _picture(scenario, Path(args.picture), picture_time)
     return 0
