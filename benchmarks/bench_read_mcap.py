@@ -3,7 +3,9 @@
 Target (issue 2): >= 300 frames/s on this machine, memory that does not grow with the length.
 Printed as medians of repeated runs and as ratios against baselines measured in the same run:
   * `mcap raw`: the mcap library iterating the same messages without decoding (the floor);
-  * memory: peak traced allocation while reading 100 frames vs 300 frames of the same scene.
+  * memory: peak traced allocation while reading 100 frames vs 300 frames of the same scene;
+  * the chunk CRC check (a crc32 over each decompressed chunk, issue 12): its time per frame
+    and its share of reading.
 
     python benchmarks/bench_read_mcap.py [--frames 300] [--repeats 5]
 """
@@ -15,6 +17,7 @@ import statistics
 import tempfile
 import time
 import tracemalloc
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +79,22 @@ def timed(fn, path: Path, repeats: int) -> tuple[float, int]:  # type: ignore[no
     return statistics.median(times), n
 
 
+def crc_seconds_per_frame(path: Path, frames: int, repeats: int) -> float:
+    """What checking every chunk's CRC costs per frame: crc32 over as many bytes as the chunks decompress to."""
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    sizes = [c.uncompressed_size for c in summary.chunk_indexes]
+    block = bytes(max(sizes))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for size in sizes:
+            zlib.crc32(memoryview(block)[:size])
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) / frames
+
+
 def peak_bytes(path: Path) -> int:
     tracemalloc.start()
     read_frames(path)
@@ -99,9 +118,11 @@ def main() -> None:
         assert n == n_raw == args.frames
         fps, fps_raw = n / t_frames, n_raw / t_raw
         peak_long, peak_short = peak_bytes(long), peak_bytes(short)
+        crc_s = crc_seconds_per_frame(long, args.frames, args.repeats)
         print(f"file: {args.frames} frames of {ROWS}x{COLS}, {long.stat().st_size / 1e6:.1f} MB zstd")
         print(f"rrtrack frames  : {fps:8.0f} frames/s (median of {args.repeats})   target >= 300  -> {'PASS' if fps >= 300 else 'FAIL'}")
         print(f"mcap raw (floor): {fps_raw:8.0f} frames/s   rrtrack/raw time ratio {t_frames / t_raw:.2f}")
+        print(f"chunk CRC check : {crc_s * 1e3:8.3f} ms/frame ({crc_s * fps:.1%} of reading a frame)")
         print(f"peak traced memory: {peak_short / 1e6:.1f} MB for {args.frames // 3} frames, {peak_long / 1e6:.1f} MB for {args.frames} "
               f"(ratio {peak_long / peak_short:.2f}; bounded if ~1)")
 

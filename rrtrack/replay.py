@@ -12,22 +12,24 @@ records, else `VotingRecords` (method "voting": an archive does not say whether 
 the hybrid method wrote them), and None for a frame whose frame record lists no stage record
 (the method was waiting for the floor). Values and dtypes come back equal, so a sink draws a
 replayed run exactly as the live one. A frame is delivered when its frame record (written last) has been read, so an
-archive cut short by a crash yields every complete frame, then an `InputWarning`.
+archive cut short by a crash yields every complete frame, then an `InputWarning`. Every chunk is checked against its
+CRC: a frame with any message in a damaged chunk is dropped whole (its messages share its log time), with one
+`InputWarning` naming the chunk, and the frames after it come back as written.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
-from mcap.records import Metadata, Schema
+from mcap.records import Channel, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -45,11 +47,11 @@ from rrtrack.archive.format import (
     point_fields,
 )
 from rrtrack.errors import CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning
-from rrtrack.io.mcap import MAGIC, ROS_CLOUD_SCHEMAS
+from rrtrack.io.mcap import MAGIC, ROS_CLOUD_SCHEMAS, Damage, Lost, McapFile, read_layout
 from rrtrack.io.pointcloud2 import cloud_from_ros, decode_cloud
 from rrtrack.types import FrameResult, StageStats, SvmRecords, VotingRecords
 
-# Errors the mcap library raises on damaged data (as in rrtrack.io.mcap).
+# Errors the mcap library raises on a damaged first record (archive_metadata).
 _DAMAGE = (McapError, EOFError, ValueError, KeyError, IndexError, OSError, RuntimeError, AssertionError)
 _RECORD_TOPICS = {channel.topic for table in FRAME_RECORDS.values() for _, channel in table if channel is not None}
 _SVM_TOPICS = {channel.topic for channel in SVM_CHANNELS}
@@ -90,16 +92,12 @@ def is_archive(path: str | Path) -> bool:
     return Path(path).is_file() and archive_metadata(path) is not None
 
 
-def _summary_ok(f: BinaryIO) -> bool:
-    try:
-        summary = make_reader(f).get_summary()
-    except _DAMAGE:
-        return False
-    return summary is not None and bool(summary.chunk_indexes)
-
-
 def read_archive(path: str | Path) -> Iterator[FrameResult]:
     """The FrameResults an archive holds, in the order they were written.
+
+    Every chunk is checked against its CRC (`rrtrack.io.mcap.McapFile`): the frames a damaged
+    chunk held are dropped with one `InputWarning` naming the chunk, never rebuilt from what is
+    left of them, and reading goes on with the next intact frame.
 
     Raises:
         InputNotFoundError: no such file.
@@ -117,44 +115,132 @@ def read_archive(path: str | Path) -> Iterator[FrameResult]:
     if meta.get("keep_input") == "false":
         raise CorruptInputError(path, "archive written without the input cloud (keep_input=False)", "replay needs the points")
     types = record_types()
-    factories = [Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
-    damage: str | None = None
-    count = 0
+    factories = (Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory())
+    decoders: dict[int, Callable[[bytes], Any]] = {}
+    final: Damage | None = None
+    count = dropped = 0
     with path.open("rb") as f:
-        intact = _summary_ok(f)
-        f.seek(0)
-        reader = make_reader(f, decoder_factories=factories) if intact else NonSeekingReader(
-            f, decoder_factories=factories, record_size_limit=1 << 30)
+        mcap = McapFile(path, read_layout(f, f.seek(0, io.SEEK_END)))
+        problem = mcap.layout.problem
+        if problem is not None and not problem.final:
+            warnings.warn(f"{path}: {problem.where} is damaged ({problem.why}); read by a linear pass instead, "
+                          "every chunk checked against its CRC", InputWarning, stacklevel=2)
+        pending = _Pending()
+        # Every message of a frame carries the frame's sensor time as its log time (archive
+        # format), so a damaged part's lost messages name the frames it cut into: those are
+        # dropped whole, wherever their other messages are.
+        lost_stamps: set[int] = set()
+        lost_spans: list[tuple[int, int]] = []
+        check_next = False  # a damage that says nothing of what it held: the next frame is checked
+
+        def is_lost(stamp: int) -> bool:
+            return stamp in lost_stamps or any(a <= stamp <= b for a, b in lost_spans)
+
         # File order, not log-time order: a frame's messages end with its frame record.
-        messages = reader.iter_decoded_messages(log_time_order=False)
-        pending: dict[str, Any] = {"logs": []}
-        while True:
-            try:
-                schema, channel, message, decoded = next(messages)
-            except StopIteration:
-                break
-            except _DAMAGE as exc:
-                damage = f"{type(exc).__name__}: {exc}"
-                break
+        for item in mcap.scan(f, log_time_order=False):
+            if isinstance(item, Lost):
+                continue
+            if isinstance(item, Damage):
+                if item.final:
+                    final = item
+                    continue
+                stamps = sorted({t for _, t in item.lost or ()})
+                if item.lost is not None:
+                    lost_stamps.update(stamps)
+                elif item.span_ns is not None:
+                    lost_spans.append(item.span_ns)
+                else:
+                    check_next = True
+                if pending.started and not is_lost(min(pending.times)):
+                    stamps.append(min(pending.times))  # cut into by a damage that does not name it
+                pending = _Pending()
+                dropped += len(stamps)
+                warnings.warn(_archive_damage_line(path, item, stamps, count), InputWarning, stacklevel=2)
+                continue
+            schema, channel, message = item
             topic = channel.topic
-            if schema is not None and schema.name in ROS_CLOUD_SCHEMAS:
-                pending["cloud"] = (decoded, message.log_time, topic)
+            cloud = schema is not None and schema.name in ROS_CLOUD_SCHEMAS
+            if not (cloud or topic in _RECORD_TOPICS or topic in (LOG_TOPIC, FRAME_TOPIC)):
+                continue  # foxglove views: for other tools, not needed to rebuild the results
+            if is_lost(message.log_time):
+                continue  # a message of a frame that lost others in a damaged part
+            decode = decoders.get(channel.id) or decoders.setdefault(channel.id, _decoder(factories, schema, channel, path))
+            decoded = decode(message.data)
+            pending.times.add(message.log_time)
+            if cloud:
+                pending.messages["cloud"] = (decoded, message.log_time, topic)
             elif topic in _RECORD_TOPICS:
-                pending[topic] = decoded
+                pending.messages[topic] = decoded
             elif topic == LOG_TOPIC:
-                pending["logs"].append(decoded.message)
-            elif topic == FRAME_TOPIC:
-                yield _frame_result(decoded, pending, types, where=f"{path}#{count}")
+                pending.logs.append(decoded.message)
+            else:
+                where = f"{path}#{count}"
+                if check_next:  # a frame that may have begun in the damaged part: all its messages must be here
+                    check_next = False
+                    try:
+                        if pending.times != {message.log_time}:
+                            raise CorruptInputError(where, "frame begun in a damaged chunk")
+                        result = _frame_result(decoded, pending, types, where=where)
+                    except CorruptInputError:
+                        dropped += 1
+                        warnings.warn(f"{path}: dropped the frame at log time {message.log_time / 1e9:.3f} s: its first "
+                                      "messages were in the damaged part before it", InputWarning, stacklevel=2)
+                        pending = _Pending()
+                        continue
+                else:
+                    result = _frame_result(decoded, pending, types, where=where)
+                yield result
                 count += 1
-                pending = {"logs": []}
-    if damage is not None or not intact:
-        warnings.warn(f"{path}: archive is damaged ({damage or 'no summary'}); recovered {count} frame(s) before the damage",
-                      InputWarning, stacklevel=2)
+                pending = _Pending()
+    if final is not None:
+        warnings.warn(f"{path}: archive is damaged at {final.where} ({final.why}); recovered {count} frame(s) before "
+                      "the damage" + (f", {dropped} dropped in damaged chunks" if dropped else ""), InputWarning, stacklevel=2)
+    elif count == 0 and dropped:
+        raise CorruptInputError(path, "no frame of the archive could be read intact", "see the warnings above")
     elif count == 0:
         raise EmptyInputError(path, "archive holds no frames")
 
 
-def _frame_result(record: dict[str, Any], pending: dict[str, Any], types: dict[str, type], *, where: str) -> FrameResult:
+class _Pending:
+    """The messages of the frame being read, until its frame record closes it."""
+
+    __slots__ = ("logs", "messages", "times")
+
+    def __init__(self) -> None:
+        self.messages: dict[str, Any] = {}
+        self.logs: list[str] = []
+        self.times: set[int] = set()
+
+    @property
+    def started(self) -> bool:
+        return bool(self.times)
+
+
+def _decoder(factories: tuple[DecoderFactory, ...], schema: Schema | None, channel: Channel, path: Path) -> Callable[[bytes], Any]:
+    for factory in factories:
+        decoder = factory.decoder_for(channel.message_encoding, schema)
+        if decoder is not None:
+            return decoder
+    raise CorruptInputError(path, f"no decoder for channel {channel.topic!r} ({channel.message_encoding})")
+
+
+def _archive_damage_line(path: Path, damage: Damage, stamps: list[int], count: int) -> str:
+    line = f"{path}: {damage.where} is damaged ({damage.why})"
+    after = f"after frame #{count - 1}" if count else "before the first frame"
+    if damage.lost is None and damage.span_ns is not None:
+        a, b = damage.span_ns
+        extra = f" and {len(stamps)} cut into" if stamps else ""
+        return f"{line}; dropped every frame logged from {a / 1e9:.3f} s to {b / 1e9:.3f} s{extra} (no message index says more)"
+    if damage.lost is None and not stamps:
+        return f"{line}; dropped an unknown number of frames {after} (no message index says how many)"
+    if not stamps:
+        return f"{line}; it held no frame, none lost"
+    named = ", ".join(f"{t / 1e9:.3f} s" for t in stamps[:8]) + (" and more" if len(stamps) > 8 else "")
+    return f"{line}; dropped {len(stamps)} frame(s) {after} (log time {named})"
+
+
+def _frame_result(record: dict[str, Any], frame_messages: _Pending, types: dict[str, type], *, where: str) -> FrameResult:
+    pending, logs = frame_messages.messages, frame_messages.logs
     if "cloud" not in pending:
         raise CorruptInputError(where, "frame record without its cloud")
     msg, log_time, topic = pending["cloud"]
@@ -172,15 +258,15 @@ def _frame_result(record: dict[str, Any], pending: dict[str, Any], types: dict[s
     tracks = messages.pop(TRACKS, None)
     # Stage records when the method had the floor; none while it waited for it.
     records = _records(kind, messages, record, stage, obj, types, where=where) if messages else None
-    if len(pending["logs"]) != int(record["warnings"]):
-        raise CorruptInputError(where, f"frame record says {record['warnings']} warning(s), found {len(pending['logs'])}")
+    if len(logs) != int(record["warnings"]):
+        raise CorruptInputError(where, f"frame record says {record['warnings']} warning(s), found {len(logs)}")
     ffs = record["floor_from_sensor"]
     return FrameResult(
         frame=frame, method=kind if records is not None else "voting", records=records,  # type: ignore[arg-type]
         tracks=decode_record(tracks, types) if tracks is not None else types["Tracks"].empty(),
         floor_from_sensor=None if ffs is None else decode_array(ffs),
         stages=tuple(StageStats(s["name"], float(s["ms"]), int(s["output_bytes"])) for s in record["stages"]),
-        warnings=tuple(pending["logs"]),
+        warnings=tuple(logs),
     )
 
 

@@ -453,6 +453,70 @@ def test_mcap_without_writer_flush_still_closes_every_frame(
         assert len(list(read_archive(cut))) == 2
 
 
+def _flipped(path: Path, at: int, out: Path, n: int = 64) -> Path:
+    data = bytearray(path.read_bytes())
+    data[at : at + n] = bytes(b ^ 0xFF for b in data[at : at + n])
+    out.write_bytes(bytes(data))
+    return out
+
+
+def _caught(fn):  # type: ignore[no-untyped-def]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        value = fn()
+    return value, [str(w.message) for w in caught if issubclass(w.category, InputWarning)]
+
+
+def test_damaged_chunk_drops_its_frame_and_nothing_else(
+    archive: tuple[Path, McapArchiveSink], live: list[FrameResult], tmp_path: Path
+) -> None:
+    """64 bytes flipped inside frame 17's chunk: both readers drop frame 17 with one warning naming the chunk; every other frame exact."""
+    with open(archive[0], "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    hit = chunks[17]
+    bad = _flipped(archive[0], hit.chunk_start_offset + hit.chunk_length // 2, tmp_path / "bad.mcap")
+    back, said = _caught(lambda: list(read_archive(bad)))
+    assert len(back) == FRAMES - 1
+    for a, b in zip(live[:17] + live[18:], back, strict=True):
+        assert_same(a, b)
+    assert len(said) == 1
+    assert said[0].startswith(f"{bad}: chunk 18 of {len(chunks)} (byte {hit.chunk_start_offset}) is damaged (")
+    assert said[0].endswith(f"dropped 1 frame(s) after frame #16 (log time {live[17].frame.stamp_ns / 1e9:.3f} s)")
+    frames, said = _caught(lambda: list(open_source(bad).frames()))
+    assert [f.index for f in frames] == [i for i in range(FRAMES) if i != 17]  # the lost frame keeps its index
+    for f in frames:
+        assert_same(live[f.index].frame, f)
+    assert len(said) == 1 and said[0].endswith(f"dropped 1 frame(s) on {TOPIC}: #17 ({live[17].frame.stamp_ns / 1e9:.3f} s)")
+
+
+@pytest.mark.parametrize("message", ["first", "middle", "last"])
+def test_damaged_message_chunk_of_a_chunk_per_message_archive(
+    live: list[FrameResult], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, message: str
+) -> None:
+    """Every message its own chunk (mcap < 1.6): a damaged chunk in frame 1's messages drops frame 1 only, never a mix of two frames."""
+    import rrtrack.sinks.archive.writer as archive_mod
+
+    class OldWriter(archive_mod.Writer):  # type: ignore[misc, valid-type]
+        flush = None
+
+    monkeypatch.setattr(archive_mod, "Writer", OldWriter)
+    out = tmp_path / "old.mcap"
+    with McapArchiveSink(out, input_topic=TOPIC) as sink:
+        for r in live[4:7]:
+            sink.write(r)
+    with open(out, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    per_frame = len(chunks) // 3
+    hit = chunks[per_frame + {"first": 0, "middle": per_frame // 2, "last": per_frame - 1}[message]]
+    bad = _flipped(out, hit.chunk_start_offset + hit.chunk_length // 2, tmp_path / "bad.mcap", n=8)
+    back, said = _caught(lambda: list(read_archive(bad)))
+    assert len(back) == 2
+    for a, b in zip([live[4], live[6]], back, strict=True):
+        assert_same(a, b)
+    assert len(said) == 1 and f"{bad}: chunk " in said[0]
+    assert said[0].endswith(f"dropped 1 frame(s) after frame #0 (log time {live[5].frame.stamp_ns / 1e9:.3f} s)")
+
+
 def test_replayed_archive_gives_the_live_rrd(archive: tuple[Path, McapArchiveSink], live: list[FrameResult], tmp_path: Path) -> None:
     """The Rerun sink fed the replayed archive writes the live run's .rrd (`rerun rrd compare` 0); one changed frame is caught."""
     rerun = _rerun()
