@@ -195,12 +195,15 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         bar = _progress(total, quiet)
         stop_request = stack.enter_context(StopRequest(reader, duration_s=duration_s))
         received = getattr(reader, "received_ns", None) if live else None
+        latency_sink = next((s for s in sinks if callable(getattr(s, "write_latency", None))), None)
         latency_ms: list[float] = []
         try:
             for result in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
                 bar.update(1)
                 if received is not None and (t := received.pop(result.frame.index, None)) is not None:
                     latency_ms.append((time.monotonic_ns() - t) * 1e-6)  # last packet in -> every output written
+                    if latency_sink is not None:  # on the Rerun timeline too
+                        latency_sink.write_latency(result, latency_ms[-1])
                 if stop_request.reason is not None:  # every sink has this frame: a clean place to end
                     break
         finally:
@@ -226,7 +229,9 @@ def live_summary(reader: Any, latency_ms: list[float]) -> dict[str, Any]:
     import numpy as np
 
     lat = np.asarray(latency_ms, np.float64)
+    counters = getattr(reader, "counters", None)  # a source's own full set, when it has one
     return {
+        **(counters().as_dict() if callable(counters) else {}),
         "dropped_scans": int(getattr(reader, "dropped_scans", 0)),
         "lost_packets": int(getattr(reader, "lost_packets", 0)),
         "junk_packets": int(getattr(reader, "junk_packets", 0)),

@@ -91,6 +91,11 @@ def guess_truth(summary: dict[str, Any] | None) -> str | None:
 
     if src.suffix == ".mcap" and truth_csv_path(src).is_file():
         return str(truth_csv_path(src))
+    if src.suffix == ".pcap":  # `rrtrack sim --packets X.pcap` writes X.gt.csv beside it
+        from rrtrack.sim.packets import packets_csv_path
+
+        if packets_csv_path(src).is_file():
+            return str(packets_csv_path(src))
     if src.is_dir() and (src / "labels").is_dir():
         return str(src / "labels")
     return None

@@ -173,6 +173,12 @@ class RerunSink:
 
     # -- one frame ----------------------------------------------------------------------------
 
+    def write_latency(self, result: FrameResult, latency_ms: float) -> None:
+        """A live run's latency of this frame (last packet received -> every output written), on its timelines."""
+        self.rec.set_time("frame", sequence=result.frame.index)
+        self.rec.set_time("sensor_time", timestamp=np.datetime64(result.frame.stamp_ns, "ns"))
+        self._series.line("stats/latency_ms", latency_ms, color=(255, 200, 60))
+
     def write(self, result: FrameResult) -> None:
         """Log every stage of one frame."""
         t0 = time.perf_counter()
