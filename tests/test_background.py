@@ -31,6 +31,23 @@ def test_person_present_while_learning_stays_foreground() -> None:
     assert fg.tolist() == [True, False]
 
 
+def test_model_remembers_where_a_person_stood_while_learning_until_it_adapts() -> None:
+    """`person_while_learning` marks the pixels left unknown for a person, and forgets those that adapt."""
+    bg = model()
+    person = np.zeros((4, 16), bool)
+    person[:, 5:7] = True
+    for k in range(5):
+        img = np.full((4, 16), 8.0, np.float32)
+        img[person] = 3.0
+        img[0, 12] = np.inf if k % 2 else 8.0  # no return in some scans: not a person's pixel
+        bg.learn(img, person)
+    assert (bg.person_while_learning == person).all()
+    img = np.full((4, 16), 8.0, np.float32)  # the person walked off: the wall shows through
+    for _ in range(6):
+        bg.adapt(img, np.zeros((4, 16), bool), 0.1)
+    assert (bg.model_m[person] == 8.0).all() and not bg.person_while_learning.any()
+
+
 def test_walker_during_learning_does_not_enter_the_model() -> None:
     """A person crossing a pixel in one of five scans leaves the median at the wall."""
     bg = model()

@@ -12,7 +12,8 @@ SIZE = np.array([[0.5, 0.4, 1.7]])
 
 
 def step(tr: Tracker, k: int, xy: list[tuple[float, float]], *, person: list[bool] | None = None,
-         rescuable: list[bool] | None = None, strong: list[bool] | None = None, learning: bool = False):  # type: ignore[no-untyped-def]
+         rescuable: list[bool] | None = None, strong: list[bool] | None = None, learning: bool = False,
+         upright: bool = False, needs_motion: bool = False, there_from_start: bool = False):  # type: ignore[no-untyped-def]
     n = len(xy)
     stamp = k * DT_NS
     tr.predict(stamp)
@@ -20,7 +21,8 @@ def step(tr: Tracker, k: int, xy: list[tuple[float, float]], *, person: list[boo
     person_ = np.array(person if person is not None else [True] * n, bool)
     dets = Detections.of(centers, np.repeat(SIZE, n, axis=0), person_,
                          np.array(rescuable if rescuable is not None else [False] * n, bool),
-                         strong=None if strong is None else np.array(strong, bool))
+                         strong=None if strong is None else np.array(strong, bool), upright=np.full(n, upright),
+                         needs_motion=np.full(n, needs_motion), there_from_start=np.full(n, there_from_start))
     return tr.update(dets, stamp, learning=learning)
 
 
@@ -117,6 +119,20 @@ def test_track_born_while_learning_is_reported_only_after_it_moves() -> None:
         x += 0.12
         step(tr, k, [(x, 0.0)])
     assert reported_ids(tr) == [1]
+
+
+def test_upright_release_needs_a_track_that_was_there_from_the_start() -> None:
+    """An upright adult on unknown background is released by standing only if it was there while learning.
+
+    Its tentative track from the learning scans may have died at one miss; a track born after
+    them where a person stood then is released like one born while learning.
+    """
+    p = TrackerParams()
+    for from_start, expected in ((True, [1]), (False, [])):
+        tr = Tracker(p)
+        for k in range(p.upright_release_frames + 2):
+            step(tr, k, [(2.0, 0.0)], upright=True, needs_motion=True, there_from_start=from_start)
+        assert tr.tracks[0].confirmed and reported_ids(tr) == expected, from_start
 
 
 def test_hidden_track_is_picked_up_with_the_same_id() -> None:

@@ -218,10 +218,11 @@ class VotingMethod(Method):
         assert bg is not None and geometry is not None and floor is not None
         row, col = scan.row[roi_index], scan.col[roi_index]
         needs_motion = evidence.on_unknown_background(objects, row, col, bg.model_m if bg.learned else None)
+        from_start = evidence.on_learning_person(objects, row, col, bg.person_while_learning if bg.learned else None)
         moving = evidence.moving(objects, row, col, scan.range_m[roi_index], self._recent_images, cfg.tracking,
                                  neighbour_cols=cfg.background.neighbour_cols)
         dets = evidence.detections(objects, votes, cfg.tracking, vertical_step_rad=geometry.vertical_step_rad,
-                                   moving=moving, needs_motion=needs_motion)
+                                   moving=moving, needs_motion=needs_motion, there_from_start=from_start)
         scene = evidence.OcclusionScene(scan.pts, floor.sensor_height_m)
         return self.tracker.update(dets, frame.stamp_ns, learning=learning, scene=scene)
 

@@ -3,8 +3,9 @@
 Per pixel, the background range is the median of the first `learn_frames` scans, leaving out
 pixels that the classifiers put on a person in those scans -- so a person standing in the room
 while the model is learned is not baked into it (their pixels stay "unknown" and every return
-there is foreground). A point is foreground when it is nearer than the background of its pixel
-and of its azimuth neighbours by more than a range-dependent margin.
+there is foreground; the model remembers them as `person_while_learning`). A point is foreground
+when it is nearer than the background of its pixel and of its azimuth neighbours by more than a
+range-dependent margin.
 
 Afterwards the model adapts slowly: a pixel whose return stays at one new range for
 `adapt_after_s` seconds (a chair moved and left) takes that range as background -- unless the
@@ -89,6 +90,9 @@ class BackgroundModel:
         self.model_m = np.full(shape, np.inf, np.float32)
         self._candidate = np.full(shape, np.nan, np.float32)
         self._age_s = np.zeros(shape, np.float32)
+        # Pixels left unknown because a person covered them in the learning scans, until they
+        # adapt: whatever stands there now was there from the start.
+        self.person_while_learning = np.zeros(shape, bool)
         self.learned = False
         self.adapted_pixels = 0  # pixels changed by adaptation on the last frame
 
@@ -118,6 +122,7 @@ class BackgroundModel:
                     warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: unknown
                     median = np.nanmedian(stack, axis=0)
             self.model_m = np.where(np.isnan(median) | excluded, np.inf, median).astype(np.float32)
+            self.person_while_learning = excluded
             self._stack = []
             self.learned = True
 
@@ -156,4 +161,5 @@ class BackgroundModel:
         self.adapted_pixels = int(ripe.sum())
         if self.adapted_pixels:
             self.model_m = np.where(ripe, self._candidate, self.model_m).astype(np.float32)
+            self.person_while_learning &= ~ripe
             self._age_s[ripe] = 0.0

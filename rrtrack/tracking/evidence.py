@@ -10,6 +10,9 @@ votes. rrtrack's tracker also weighs, per object of a scan:
 * **motion**: the object came into pixels that saw something farther a few scans ago;
 * **unknown background**: most of the object lies where the background model knows nothing
   (it may have stood there all along, so it must show motion before it is reported);
+* **there from the start**: most of the object lies where a person stood while the background
+  was learned (the upright release is open to it, as to a track born while learning: which
+  learning scan a track happens to be born in must not decide whether it can be released);
 * **occlusion**: a track left unmatched whose body is hidden behind something nearer (the
   paper's shade tracing, 3.3.3, applied to tracks) is kept, not dropped;
 * **protection**: pixels inside a live track's box never adapt into the background.
@@ -81,6 +84,7 @@ class Detections:
         upright: bool (M,) looks like an upright adult.
         moving: bool (M,) seen moving this scan.
         needs_motion: bool (M,) on unknown background: no evidence of motion yet.
+        there_from_start: bool (M,) on pixels a person covered while the background was learned.
     """
 
     centers_xy: np.ndarray
@@ -91,6 +95,7 @@ class Detections:
     upright: np.ndarray
     moving: np.ndarray
     needs_motion: np.ndarray
+    there_from_start: np.ndarray
 
     def __len__(self) -> int:
         return int(self.centers_xy.shape[0])
@@ -98,13 +103,14 @@ class Detections:
     @classmethod
     def of(cls, centers_xy: np.ndarray, sizes_m: np.ndarray, person: np.ndarray, rescuable: np.ndarray | None = None, *,
            strong: np.ndarray | None = None, upright: np.ndarray | None = None, moving: np.ndarray | None = None,
-           needs_motion: np.ndarray | None = None) -> Detections:
+           needs_motion: np.ndarray | None = None, there_from_start: np.ndarray | None = None) -> Detections:
         """Detections with the optional evidence defaulted: strong = person, the rest False."""
         m = centers_xy.shape[0]
         none = np.zeros(m, bool)
         return cls(centers_xy, sizes_m, person, none if rescuable is None else rescuable,
                    person if strong is None else strong, none if upright is None else upright,
-                   none if moving is None else moving, none if needs_motion is None else needs_motion)
+                   none if moving is None else moving, none if needs_motion is None else needs_motion,
+                   none if there_from_start is None else there_from_start)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -134,7 +140,7 @@ class OcclusionScene:
 
 
 def detections(objects: Objects, votes: Votes, params: TrackingParams, *, vertical_step_rad: float,
-               moving: np.ndarray, needs_motion: np.ndarray) -> Detections:
+               moving: np.ndarray, needs_motion: np.ndarray, there_from_start: np.ndarray | None = None) -> Detections:
     """The tracker's view of a scan's objects and votes (module docstring)."""
     centers = objects.centroids[:, :2].astype(np.float64)
     if len(objects):
@@ -151,7 +157,7 @@ def detections(objects: Objects, votes: Votes, params: TrackingParams, *, vertic
                & (objects.maxs[:, 2] + beam_gap >= params.upright_min_top_m)
                & (votes.height_m >= params.upright_min_ratio * objects.major_m) & (votes.box_share < params.upright_max_box_share))
     return Detections(centers, sizes, votes.label, rescuable, (votes.shape == PERSON) & votes.label, upright, moving,
-                      needs_motion)
+                      needs_motion, np.zeros(len(objects), bool) if there_from_start is None else there_from_start)
 
 
 def moving(objects: Objects, row: np.ndarray, col: np.ndarray, range_m: np.ndarray, recent_images: list[np.ndarray],
@@ -189,12 +195,35 @@ def on_unknown_background(objects: Objects, row: np.ndarray, col: np.ndarray, mo
     Args:
         model_m: the learned background range image (inf where unknown), None while learning.
     """
+    if model_m is None:
+        return np.ones(len(objects), bool)
+    return _mostly_on(objects, row, col, np.isinf(model_m))
+
+
+def on_learning_person(objects: Objects, row: np.ndarray, col: np.ndarray, person_while_learning: np.ndarray | None) -> np.ndarray:
+    """bool (M,): objects most of whose points lie where a person stood while the background was learned.
+
+    A person standing during learning may be found in any of the learning scans, or only after
+    them (one learning scan's segmentation may cut them in two, and a tentative track dies at
+    its first miss): the pixels, not the scan the track was born in, say they were there.
+
+    Args:
+        person_while_learning: bool (rows, cols) `BackgroundModel.person_while_learning`, None
+            while learning.
+    """
+    if person_while_learning is None:
+        return np.zeros(len(objects), bool)
+    return _mostly_on(objects, row, col, person_while_learning)
+
+
+def _mostly_on(objects: Objects, row: np.ndarray, col: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """bool (M,): objects more than half of whose points lie on `mask` (bool (rows, cols))."""
     m = len(objects)
-    if m == 0 or model_m is None:
-        return np.ones(m, bool)
+    if m == 0:
+        return np.zeros(0, bool)
     sel = objects.point_object >= 0
-    unknown = np.isinf(model_m[row[sel], col[sel]])
-    share = np.bincount(objects.point_object[sel], unknown.astype(float), m) / np.maximum(
+    on = mask[row[sel], col[sel]]
+    share = np.bincount(objects.point_object[sel], on.astype(float), m) / np.maximum(
         np.bincount(objects.point_object[sel], minlength=m), 1)
     return share > 0.5
 

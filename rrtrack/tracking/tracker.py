@@ -46,8 +46,9 @@ class TrackerParams:
     # A track born without evidence of motion -- while the background was being learned, or on
     # pixels whose background is unknown -- is reported (and protects its pixels from
     # adaptation) only once it has moved this far, or has looked like an upright adult for
-    # `upright_release_frames` scans (only if born while the background was being learned):
-    # until then it may be furniture that looks like a person.
+    # `upright_release_frames` scans (only if born while the background was being learned, or
+    # later where a person stood while it was learned: `Detections.there_from_start`): until
+    # then it may be furniture that looks like a person.
     static_release_m: float = 1.0
     upright_release_frames: int = 10
     # ... or has been seen moving (points in front of what its pixels saw a moment before)
@@ -175,6 +176,7 @@ class Tracker:
         m = centers_xy.shape[0]
         strong = detections.strong & person
         upright, moving, needs_motion = detections.upright, detections.moving, detections.needs_motion
+        from_start = detections.there_from_start
         track_of = np.full(m, -1, np.int32)
         kept = np.zeros(m, bool)
         taken = np.zeros(m, bool)
@@ -248,7 +250,7 @@ class Tracker:
                                                  velocity_std_mps=p.velocity_std_mps, measurement_std_m=p.measurement_std_m)
             t = Track(self._next_id, kf, stamp_ns, stamp_ns, np.asarray(sizes_m[obj], np.float64),
                       last_seen_xy=np.asarray(centers_xy[obj], np.float64).copy(),
-                      born_learning=bool(learning or needs_motion[obj]), upright_may_release=learning,
+                      born_learning=bool(learning or needs_motion[obj]), upright_may_release=bool(learning or from_start[obj]),
                       upright_streak=int(upright[obj]), motion_score=float(moving[obj]), origin_xy=np.asarray(centers_xy[obj], np.float64).copy())
             t.trail.append((float(centers_xy[obj][0]), float(centers_xy[obj][1])))
             t.confirmed = p.confirm_hits <= 1
@@ -265,8 +267,9 @@ class Tracker:
             # then lets the gate grow and the track jump, which is not motion.
             moved = t.max_travel_m >= p.static_release_m and t.hits >= 0.8 * t.age
             # Standing still as an upright adult releases only a track that was there from the
-            # start (a person present while the background was learned). One born later on
-            # unknown background must move: the unknown pixels will fill in if it is furniture.
+            # start (a person present while the background was learned: born while learning, or
+            # later on the pixels such a person covered). One born later on other unknown
+            # background must move: the unknown pixels will fill in if it is furniture.
             upright = t.upright_may_release and t.upright_streak >= p.upright_release_frames
             seen_moving = t.motion_score >= p.motion_release_score
             if t.born_learning and (moved or upright or seen_moving):
