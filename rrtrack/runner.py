@@ -148,6 +148,10 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     out_dir = Path(out_dir)
     cfg = config_mod.load(config_path)
     the_method = make_method(method, cfg, svm_model=svm_model)
+    if str(input_path).startswith(("udp://", "ouster://")):
+        # Before the port is bound: the first scan would otherwise pay the numba cache load
+        # (0.2-0.6 s measured) while the sensor streams, and the scans behind it would wait.
+        warm_up(method, cfg)
     reader = open_source(input_path, format=fmt, topic=topic, sensor=sensor, meta=meta)
     live = bool(getattr(reader, "live", False))
     info = reader.info()  # a live source binds its port here: a port in use fails before anything is written
@@ -222,6 +226,18 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     if stop_request.interrupted and not live:
         raise KeyboardInterrupt  # every output is closed and readable; the caller learns the run did not finish
     return summary.summary()
+
+
+def warm_up(method: str, cfg: config_mod.Config, *, frames: int = 6) -> None:
+    """Load the numba kernels (from their cache, or compile them) on a few simulated VLP-16 sweeps,
+    in a throwaway method: a live run's first scans then cost what later ones do (0.5 s, measured)."""
+    from rrtrack.sim.cases import build_case
+    from rrtrack.sim.sensors import vlp_16
+    from rrtrack.sim.simulate import simulate
+
+    throwaway = make_method(method, cfg)
+    for sweep in itertools.islice(simulate(build_case("case1", vlp_16(), seed=0, duration_s=0.1 * frames)), frames):
+        throwaway.process(sweep.frame)
 
 
 def live_summary(reader: Any, latency_ms: list[float]) -> dict[str, Any]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +32,8 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
     return path, list(velodyne.VelodynePcapReader(path).frames())
 
 
-def _live(source: VelodyneUdpSource, send: callable, *, consume_s: float = 0.0) -> tuple[list, dict]:
-    """Run `send()` on a thread while taking the source's frames (sleeping `consume_s` after each)."""
+def _live(source: VelodyneUdpSource, send: callable, *, consume_s: float | Callable[[], float] = 0.0) -> tuple[list, dict]:
+    """Run `send()` on a thread while taking the source's frames (sleeping `consume_s`, or what it returns, after each)."""
     out: dict = {}
     stop = threading.Event()
     watchdog = threading.Timer(WATCHDOG_S, lambda: (stop.set(), source.stop()))
@@ -44,7 +44,7 @@ def _live(source: VelodyneUdpSource, send: callable, *, consume_s: float = 0.0) 
         sender.start()
         for frame in source.frames():
             frames.append((frame, time.monotonic_ns() - source.received_ns.pop(frame.index)))
-            time.sleep(consume_s)
+            time.sleep(consume_s() if callable(consume_s) else consume_s)
     finally:
         stop.set()
         sender.join(timeout=5.0)
@@ -116,6 +116,22 @@ def test_slow_consumer_drops_whole_scans(capture: tuple) -> None:
         np.testing.assert_array_equal(frame.points_xyz, ref.points_xyz)
     indexes = [f.index for f, _ in frames]
     assert indexes == sorted(indexes) and len(indexes) < 10
+
+
+def test_a_hiccup_shorter_than_the_queue_bound_costs_no_turn(capture: tuple) -> None:
+    """A consumer that stalls 0.5 s on its first turn (a cache load) loses nothing under the 1 s bound, and drops under 0.15 s."""
+    path, offline = capture
+    counts = {}
+    for queue_s in (None, 0.15):  # None: the default bound
+        kwargs = {} if queue_s is None else {"queue_s": queue_s}
+        with VelodyneUdpSource(f"udp://{LOOPBACK}:0", idle_timeout_s=0.6, **kwargs) as src:
+            stalls = iter([0.5])
+            consumer = _live(src, lambda stop: send_capture(path, LOOPBACK, src.port, rate=1.0, stop=stop),
+                             consume_s=lambda: next(stalls, 0.0))
+            frames, _ = consumer
+            counts[queue_s] = (len(frames), src.dropped_scans)
+    assert counts[None] == (len(offline), 0)
+    assert counts[0.15][1] >= 2 and sum(counts[0.15]) == len(offline), counts
 
 
 def test_lost_packets_are_counted(capture: tuple, tmp_path: Path, source: VelodyneUdpSource) -> None:

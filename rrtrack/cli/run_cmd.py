@@ -59,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"open it with: rrtrack replay {out / 'run.rrd'}   (or replay the archive: rrtrack replay {out / 'run.mcap'})",
               file=say)
     for w in dict.fromkeys(str(w) for w in s.get("warnings", [])):  # type: ignore[union-attr]
-        if "background learned" not in w:
+        if "background learned" not in w and "dropped at the input" not in w:
             print(f"warning: {w}", file=sys.stderr)
+    if dropped := (s.get("live") or {}).get("dropped_scans", 0):  # one line, not one per gap
+        print(f"warning: {dropped} scan(s) dropped at the input (the method fell behind the sensor)", file=sys.stderr)
     return 0

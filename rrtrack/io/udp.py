@@ -5,13 +5,15 @@ sensor that broadcasts is heard on `udp://0.0.0.0:2368`), receives on its own th
 packet stream into whole turns and decodes them exactly as the capture reader does
 (`rrtrack.io.velodyne`: `ScanBatcher` cut at azimuth 0, `ScanDecoder` on velodyne-decoder),
 and hands the turns to the consumer through a bounded queue (decoded on the consumer's side).
-When the consumer falls behind and the queue is full, the oldest waiting turn is dropped whole
-and counted: memory and latency stay flat, and a frame is never made of half a turn (the same
-policy as `rrtrack.io.ouster_live`). A frame's `index` is the turn's position in the stream,
-dropped turns included, so dropped scans leave gaps in the indexes (the ground truth of a
-replayed simulation lines up by index). Its `stamp_ns` is the host's arrival time of the turn's
-last packet (the ROS driver's stamp); the monotonic arrival time is kept per frame for latency
-(`received_ns`).
+The queue is bounded in seconds: when the consumer falls behind, a turn that has waited longer
+than `queue_s` (1 s) is dropped whole and counted, and so is the oldest when `queue_scans` (64)
+wait at once: memory and latency stay flat, and a frame is never made of half a turn. A bound in
+seconds rather than in a couple of scans lets a hiccup of the consumer pass without a loss (the
+first scan of a run loads the numba cache: 0.2-0.6 s on a 2-core machine, up to six VLP-16
+turns). A frame's `index` is the turn's position in the stream, dropped turns included, so
+dropped scans leave gaps in the indexes (the ground truth of a replayed simulation lines up by
+index). Its `stamp_ns` is the host's arrival time of the turn's last packet (the ROS driver's
+stamp); the monotonic arrival time is kept per frame for latency (`received_ns`).
 
 Datagrams that are not Velodyne data packets (wrong size, no 0xFFEE block flags) are counted
 and skipped; lost packets are counted from azimuth gaps (`ScanBatcher`).
@@ -26,7 +28,6 @@ import collections
 import dataclasses
 import errno
 import ipaddress
-import queue
 import socket
 import threading
 import time
@@ -47,6 +48,10 @@ _DATAGRAM_BYTES = 65535
 # About 4 s of VLP-16 packets: the kernel holds them while the receiver decodes a turn.
 _RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 _POLL_S = 0.05  # how often the receiver and the consumer look at the stop flag
+#: Longest a turn waits for the consumer before it is dropped (`queue_s`).
+DEFAULT_QUEUE_S = 1.0
+#: Most turns waiting at once, whatever their age (`queue_scans`): about 6 MB of VLP-16 packets.
+DEFAULT_QUEUE_SCANS = 64
 #: Entries of `received_ns` kept when nobody pops them (about 7 min at 10 Hz).
 RECEIVED_NS_KEPT = 4096
 
@@ -142,13 +147,17 @@ class VelodyneUdpSource(Reader):
     any thread or a signal handler) ends the iteration within about 0.05 s.
 
     The receiver thread only batches packets into turns; the turns wait, undecoded, in a queue
-    of `queue_scans`; when it is full the oldest waiting turn is dropped (`dropped_scans`), so
+    bounded in time and count: each new turn first drops (`dropped_scans`) the waiting turns
+    that arrived more than `queue_s` before it, and the oldest one when `queue_scans` wait, so
     memory and latency stay flat. The consumer's thread decodes the turn it takes.
 
     Args:
         url: `udp://[HOST][:PORT]` (127.0.0.1:2368 by default; port 0 picks a free port, see `port`).
         sensor: a Velodyne model name overriding the packets' factory bytes (`--sensor`).
-        queue_scans: turns waiting for the consumer at most.
+        queue_scans: turns waiting for the consumer at most (>= 1).
+        queue_s: a waiting turn is dropped once a turn arrives this much later (> 0; None: by
+            count only). 1 s outlasts the first scan's cache load; a consumer that stays behind
+            then works on turns about this old.
         idle_timeout_s: end the iteration after this long without a datagram (None: never).
         calibration: a calibration YAML for velodyne-decoder (None: the model's bundled one).
 
@@ -170,7 +179,8 @@ class VelodyneUdpSource(Reader):
     takes_sensor: ClassVar[bool] = True
 
     def __init__(self, url: str = f"{URL_SCHEME}{DEFAULT_HOST}:{DEFAULT_PORT}", *, topic: str | None = None,
-                 sensor: str | None = None, queue_scans: int = 2, idle_timeout_s: float | None = None,
+                 sensor: str | None = None, queue_scans: int = DEFAULT_QUEUE_SCANS,
+                 queue_s: float | None = DEFAULT_QUEUE_S, idle_timeout_s: float | None = None,
                  calibration: str | Path | None = None) -> None:
         from rrtrack.io.velodyne import ScanBatcher, ScanDecoder
 
@@ -178,14 +188,19 @@ class VelodyneUdpSource(Reader):
         super().__init__(Path(self.url), topic=topic)
         if queue_scans < 1:
             raise ConfigError("queue_scans", f"must be >= 1, not {queue_scans}")
+        if queue_s is not None and not queue_s > 0:
+            raise ConfigError("queue_s", f"must be > 0 s, not {queue_s}")
         self.host, port = parse_udp_url(self.url)
         self.sensor = sensor
         self.queue_scans = queue_scans
+        self.queue_s = queue_s
         self.idle_timeout_s = idle_timeout_s
         self._decoder = ScanDecoder(sensor, calibration=calibration, where=self.url)
         self._batcher = ScanBatcher(cut_angle_deg=0.0)
         self._clock = _DeviceClock()
-        self._queue: queue.Queue[tuple[int, list[tuple[int, bytes]], int, int]] = queue.Queue(maxsize=queue_scans)
+        # (index, packets, arrival monotonic ns, arrival wall ns), oldest first; guarded by _ready.
+        self._waiting: collections.deque[tuple[int, list[tuple[int, bytes]], int, int]] = collections.deque()
+        self._ready = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
@@ -227,8 +242,10 @@ class VelodyneUdpSource(Reader):
         """The address and what is known before any packet arrives (no frame count: live)."""
         topic = f"udp:{self.port}"
         kind = "Velodyne data packets (live" + (f", decoded as {self.sensor})" if self.sensor else ")")
+        bound = (f"turns wait at most {self.queue_s:g} s (and {self.queue_scans} at once)" if self.queue_s is not None
+                 else f"at most {self.queue_scans} turn(s) queued")
         notes = [f"listening on UDP {self.host}:{self.port}",
-                 f"live: runs until stopped; at most {self.queue_scans} turn(s) queued, older whole turns dropped when behind"]
+                 f"live: runs until stopped; {bound}, older whole turns dropped when behind"]
         return SourceInfo(path=self.path, format=self.format_name, notes=notes, topic=topic,
                           topics=[TopicInfo(topic, kind, 0, True, "live: the number of scans is not known in advance")])
 
@@ -240,14 +257,14 @@ class VelodyneUdpSource(Reader):
         """
         self.start()
         while not self._stop.is_set():
-            try:
-                index, packets, arrival_mono_ns, arrival_wall_ns = self._queue.get(timeout=_POLL_S)
-            except queue.Empty:
+            item = self._take(_POLL_S)
+            if item is None:
                 if self._error is not None:
                     raise self._error
                 if self._thread is not None and not self._thread.is_alive():
                     return
                 continue
+            index, packets, arrival_mono_ns, arrival_wall_ns = item
             frame = self._decoder.decode(packets, index=index)
             # Stamped with the last packet's arrival on this host (the ROS driver's stamp; point
             # times are relative to that packet, whichever clock stamps it).
@@ -340,17 +357,22 @@ class VelodyneUdpSource(Reader):
             self._error = err
 
     def _offer(self, item: tuple[int, list[tuple[int, bytes]], int, int]) -> None:
-        """Queue a turn; when the queue is full the oldest waiting turn makes room (dropped whole)."""
-        while True:
-            try:
-                self._queue.put_nowait(item)
-                return
-            except queue.Full:
-                try:
-                    self._queue.get_nowait()
-                    self.dropped_scans += 1
-                except queue.Empty:  # the consumer took it meanwhile
-                    pass
+        """Queue a turn; waiting turns older than `queue_s` before it, or the oldest of `queue_scans`, are dropped whole."""
+        too_old_ns = item[2] - self.queue_s * 1e9 if self.queue_s is not None else None
+        with self._ready:
+            waiting = self._waiting
+            while waiting and (len(waiting) >= self.queue_scans or (too_old_ns is not None and waiting[0][2] < too_old_ns)):
+                waiting.popleft()
+                self.dropped_scans += 1
+            waiting.append(item)
+            self._ready.notify()
+
+    def _take(self, timeout_s: float) -> tuple[int, list[tuple[int, bytes]], int, int] | None:
+        """The oldest waiting turn, or None after `timeout_s`."""
+        with self._ready:
+            if not self._waiting:
+                self._ready.wait(timeout_s)
+            return self._waiting.popleft() if self._waiting else None
 
 
 # ------------------------------------------------------------------------------------ replayer
