@@ -60,13 +60,14 @@ def capture_path(workdir: Path) -> Path:
 def capture(workdir: Path) -> tuple[Path, Path]:
     """The simulated capture and its ground truth (made once per workdir)."""
     from rrtrack.sim.cases import build_case
-    from rrtrack.sim.packets import packets_csv_path, write_packets
+    from rrtrack.sim.packets import write_packets
+    from rrtrack.sim.record import truth_csv_path
     from rrtrack.sim.sensors import vlp_16
 
     path = capture_path(workdir)
-    if not path.exists() or not packets_csv_path(path).exists():  # written under a temporary name, renamed when whole
+    if not path.exists() or not truth_csv_path(path).exists():  # written under a temporary name, renamed when whole
         write_packets(build_case(CASE, vlp_16(), seed=0, duration_s=DURATION_S), path)
-    return path, packets_csv_path(path)
+    return path, truth_csv_path(path)
 
 
 def _cli(*args: str) -> list[str]:

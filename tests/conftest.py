@@ -75,6 +75,20 @@ def assert_same_frame(a: Frame, b: Frame, *, atol: float = 0.0, absent_in_b: tup
             np.testing.assert_allclose(x, y, atol=tol, err_msg=name)
 
 
+def processes_gone(pids: list[int], timeout_s: float = 10.0) -> bool:
+    """True once none of `pids` is alive (zombies count as gone), within `timeout_s`."""
+    import time
+
+    import psutil
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if not [p for p in pids if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]:
+            return True
+        time.sleep(0.1)
+    return False
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(7)

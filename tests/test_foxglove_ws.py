@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+import websockets.exceptions as websockets_exceptions  # noqa: E402  (the test extra: missing must fail)
+import websockets.sync.client as websockets_sync  # noqa: E402
 
 import rrtrack
 from rrtrack.archive.codec import decode_record, encode_message, encode_record, record_types
@@ -27,9 +29,6 @@ from rrtrack.sinks.foxglove_ws import (
     websocket_frame_bytes,
 )
 from rrtrack.types import FrameResult
-
-websockets_sync = pytest.importorskip("websockets.sync.client")
-websockets_exceptions = pytest.importorskip("websockets.exceptions")
 
 LAYOUT = Path(__file__).resolve().parents[1] / "blueprints" / "foxglove.json"
 TIMEOUT_S = 10.0

@@ -18,9 +18,7 @@ import pytest
 
 from rrtrack.replay import read_archive
 
-from conftest import SHARED_DATA
-
-pytest.importorskip("rrtrack.io.velodyne")
+from conftest import SHARED_DATA, processes_gone
 
 LOOPBACK = "127.0.0.1"
 SCENE_S = 3.0  # 30 VLP-16 turns: every subprocess here ends within a few seconds of its sends
@@ -32,7 +30,8 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """3 s of simulated case 4 as VLP-16 packets with ground truth, and its offline run (`rrtrack run X.pcap`)."""
     from rrtrack.cli.main import main
     from rrtrack.sim.cases import build_case
-    from rrtrack.sim.packets import packets_csv_path, write_packets
+    from rrtrack.sim.packets import write_packets
+    from rrtrack.sim.record import truth_csv_path
     from rrtrack.sim.sensors import vlp_16
 
     root = tmp_path_factory.mktemp("live")
@@ -41,7 +40,7 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> dict:
     offline = root / "offline"
     assert main(["run", str(pcap), "--sensor", "vlp-16", "-o", str(offline), "--quiet", "--no-rrd", "--no-archive"]) == 0
     frames = json.loads((offline / "summary.json").read_text())["frames"]
-    return {"pcap": pcap, "gt": packets_csv_path(pcap), "offline": offline, "frames": frames}
+    return {"pcap": pcap, "gt": truth_csv_path(pcap), "offline": offline, "frames": frames}
 
 
 def _free_port() -> int:
@@ -131,16 +130,6 @@ def live(tmp_path: Path) -> object:
         run.kill()
 
 
-def _gone(pids: list[int], timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        alive = [p for p in pids if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
-        if not alive:
-            return True
-        time.sleep(0.1)
-    return False
-
-
 def _track_rows(path: Path) -> list[str]:
     return (path / "tracks.csv").read_text().splitlines()[1:]
 
@@ -168,7 +157,7 @@ def test_a_scene_sent_at_recorded_pace_scores_as_its_offline_run(scene: dict, li
     assert offline.f1 > 0.5 and abs(online.f1 - offline.f1) <= 0.01, (online, offline)
     archived = list(read_archive(run.out / "run.mcap"))
     assert [r.frame.index for r in archived] == list(range(n))
-    assert _gone(run.children + [run.proc.pid])
+    assert processes_gone(run.children + [run.proc.pid])
 
 
 @pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
@@ -195,7 +184,7 @@ def test_a_signal_ends_a_waiting_live_run_cleanly(how: str, scene: dict, live: o
     chunks = list(RrdReader(run.out / "run.rrd").stream().to_chunks())
     assert any("world/tracks" in str(c.entity_path) for c in chunks)
     assert all(int(r.split(",")[0]) <= archived[-1].frame.index for r in _track_rows(run.out))
-    assert _gone(run.children + [run.proc.pid])
+    assert processes_gone(run.children + [run.proc.pid])
 
 
 def test_kill_9_of_a_live_run_leaves_every_frame_written(scene: dict, live: object) -> None:
@@ -213,7 +202,7 @@ def test_kill_9_of_a_live_run_leaves_every_frame_written(scene: dict, live: obje
     with pytest.warns(Warning, match="recovered"):
         archived = [r.frame.index for r in read_archive(run.out / "run.mcap")]
     assert set(written) <= set(archived) and len(archived) >= scene["frames"] - 2
-    assert _gone(run.children + [run.proc.pid])
+    assert processes_gone(run.children + [run.proc.pid])
 
 
 def test_a_port_in_use_is_one_line_and_exit_1(tmp_path: Path) -> None:

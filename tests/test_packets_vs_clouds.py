@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from rrtrack.sim import packets as P
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.sensors import vlp_16
-
-pytest.importorskip("velodyne_decoder")
 
 
 def test_person_standing_at_start_is_reported_from_both_forms(tmp_path: Path) -> None:
@@ -23,7 +19,6 @@ def test_person_standing_at_start_is_reported_from_both_forms(tmp_path: Path) ->
     Measured after it: first reported at frame 14 (cloud) and 16 (packets); from frame 20 on,
     F1 1.0 both.
     """
-    pytest.importorskip("rrtrack.io.velodyne")
     from rrtrack.eval.groundtruth import load_reports, load_truth
     from rrtrack.eval.match import score_files
     from rrtrack.runner import run

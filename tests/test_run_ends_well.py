@@ -15,6 +15,8 @@ import pytest
 
 from rrtrack.replay import read_archive
 
+from conftest import processes_gone
+
 
 @pytest.fixture(scope="module")
 def long_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -46,16 +48,6 @@ def _wait_for_frames(out: Path, n: int, proc: subprocess.Popen[str], recording: 
     raise AssertionError("the run did not get going")
 
 
-def _children_gone(pids: list[int], timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        alive = [p for p in pids if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
-        if not alive:
-            return True
-        time.sleep(0.1)
-    return False
-
-
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGINT"])
 def test_a_signalled_file_run_closes_its_outputs(how: str, long_recording: Path, tmp_path: Path) -> None:
     """SIGTERM or Ctrl-C mid-run: exit 130, one line, summary.json says it stopped, archive and CSV whole, no child left."""
@@ -73,7 +65,7 @@ def test_a_signalled_file_run_closes_its_outputs(how: str, long_recording: Path,
     assert len(frames) == summary["frames"]
     rows = (out / "tracks.csv").read_text().splitlines()
     assert rows[0].startswith("frame,") and all(int(r.split(",")[0]) < summary["frames"] for r in rows[1:])
-    assert _children_gone(children)
+    assert processes_gone(children)
 
 
 def test_kill_9_leaves_a_readable_archive_and_no_decoder(long_recording: Path, tmp_path: Path) -> None:
@@ -85,7 +77,7 @@ def test_kill_9_leaves_a_readable_archive_and_no_decoder(long_recording: Path, t
     assert children
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
-    assert _children_gone(children), "the forked decoder outlived kill -9 of its run"
+    assert processes_gone(children), "the forked decoder outlived kill -9 of its run"
     with pytest.warns(Warning, match="recovered"):
         frames = list(read_archive(out / "run.mcap"))
     assert len(frames) >= 15  # about 20 written: the archive's size is only an estimate of its frames
@@ -105,7 +97,7 @@ def test_sigterm_to_replay_web_stops_its_server(tmp_path: Path) -> None:
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=30)
-    assert _children_gone([s.pid for s in server]), "the web server outlived SIGTERM of replay --web"
+    assert processes_gone([s.pid for s in server]), "the web server outlived SIGTERM of replay --web"
 
 
 def test_duration_ends_a_run_cleanly(long_recording: Path, tmp_path: Path) -> None:

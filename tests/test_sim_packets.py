@@ -6,14 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import velodyne_decoder as vd  # noqa: E402  (a core dependency: missing must fail)
 
 from rrtrack.io.pcap import read_udp
 from rrtrack.sim import packets as P
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.sensors import os1_32, vlp_16
 from rrtrack.sim.simulate import START_NS
-
-vd = pytest.importorskip("velodyne_decoder")
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +107,7 @@ def test_decoded_points_match_the_simulated_firings(short: tuple) -> None:
 
 def test_reader_gives_one_frame_per_sweep(tmp_path: Path, short: tuple) -> None:
     """The pcap reader drops the partial turns at both ends: frame k is sweep k of the ground truth."""
-    velodyne = pytest.importorskip("rrtrack.io.velodyne")
+    from rrtrack.io import velodyne
     scenario, turns, _ = short
     summary = P.write_packets(scenario, tmp_path / "c.pcap")
     assert summary.turns == scenario.frame_count and summary.csv_path == tmp_path / "c.gt.csv"
@@ -132,7 +131,6 @@ def test_only_the_vlp16() -> None:
 
 def test_cloud_and_packets_score_alike(tmp_path: Path) -> None:
     """Case 1 as a cloud MCAP and as a packet pcap: F1 within 0.01 once tracking runs, same track places."""
-    pytest.importorskip("rrtrack.io.velodyne")
     from rrtrack.eval.groundtruth import load_reports, load_truth
     from rrtrack.eval.match import score_files
     from rrtrack.runner import run

@@ -13,12 +13,11 @@ import pytest
 
 from rrtrack.cli.main import main
 from rrtrack.errors import ConfigError, InputNotFoundError, UnknownFormatError
+from rrtrack.io import velodyne  # noqa: E402
 from rrtrack.io.udp import PortInUseError, VelodyneUdpSource, parse_destination, parse_udp_url, send_capture
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.packets import write_packets
 from rrtrack.sim.sensors import vlp_16
-
-velodyne = pytest.importorskip("rrtrack.io.velodyne")
 
 LOOPBACK = "127.0.0.1"
 WATCHDOG_S = 20.0  # no test here may run longer: the source is stopped, the sender told to stop

@@ -89,13 +89,9 @@ def guess_truth(summary: dict[str, Any] | None) -> str | None:
     src = Path(str(summary["input"]))
     from rrtrack.sim.record import truth_csv_path
 
-    if src.suffix == ".mcap" and truth_csv_path(src).is_file():
+    # `rrtrack sim` writes X.gt.csv beside X.mcap, and beside X.pcap (`--packets`)
+    if src.suffix in (".mcap", ".pcap") and truth_csv_path(src).is_file():
         return str(truth_csv_path(src))
-    if src.suffix == ".pcap":  # `rrtrack sim --packets X.pcap` writes X.gt.csv beside it
-        from rrtrack.sim.packets import packets_csv_path
-
-        if packets_csv_path(src).is_file():
-            return str(packets_csv_path(src))
     if src.is_dir() and (src / "labels").is_dir():
         return str(src / "labels")
     return None

@@ -148,12 +148,11 @@ def run(args: argparse.Namespace) -> int:
     if args.output is not None:
         _record(scenario, Path(args.output))
     if args.packets is not None:
-        from rrtrack.sim.packets import packets_csv_path
         from rrtrack.sim.record import truth_csv_path
 
         pcap = Path(args.packets)
         # The cloud recording already wrote this very CSV when both share a stem.
-        same_csv = args.output is not None and truth_csv_path(args.output).resolve() == packets_csv_path(pcap).resolve()
+        same_csv = args.output is not None and truth_csv_path(args.output).resolve() == truth_csv_path(pcap).resolve()
         _packets(scenario, pcap, truth=not same_csv)
     if args.picture is not None:
         _picture(scenario, Path(args.picture), picture_time)

@@ -47,6 +47,7 @@ from rrtrack.kernels.raycast import Primitives, cast_rays
 from rrtrack.sim.groundtruth import TruthCsvWriter
 from rrtrack.sim.measure import measure
 from rrtrack.sim.raycast import LABEL_NONE, MOVER_LABEL_BASE, IdealScan, SceneSnapshot, snapshot
+from rrtrack.sim.record import truth_csv_path
 from rrtrack.sim.scene import Scenario
 from rrtrack.sim.sensors import LidarModel
 from rrtrack.sim.simulate import START_NS, render_frame
@@ -368,13 +369,6 @@ def packets(scenario: Scenario, *, capture: Capture = Capture(), position: bool 
     # the sequences of an unfinished last packet are never sent (the capture stops there)
 
 
-def packets_csv_path(pcap_path: str | Path) -> Path:
-    """`run.pcap` -> `run.gt.csv`, in the same folder."""
-    p = Path(pcap_path)
-    stem = p.name[: -len(".pcap")] if p.name.endswith(".pcap") else p.name
-    return p.with_name(stem + ".gt.csv")
-
-
 @dataclass(frozen=True, slots=True)
 class PacketSummary:
     """What `write_packets` wrote."""
@@ -398,13 +392,13 @@ def write_packets(scenario: Scenario, path: str | Path, *, csv_path: str | Path 
     Args:
         scenario: a scenario with the vlp-16 sensor.
         path: the pcap file to write.
-        csv_path: the CSV to write (default: `packets_csv_path(path)`).
+        csv_path: the CSV to write (default: `truth_csv_path(path)`).
         truth: write the CSV (the CLI skips it when the cloud recording writes the same one).
         capture: where the capture starts and ends around the sweeps.
         progress: called as progress(done, total) after each turn.
     """
     path = Path(path)
-    csv_out = (Path(csv_path) if csv_path is not None else packets_csv_path(path)) if truth else None
+    csv_out = (Path(csv_path) if csv_path is not None else truth_csv_path(path)) if truth else None
     tmp_pcap = path.with_name(path.name + ".partial")
     tmp_csv = csv_out.with_name(csv_out.name + ".partial") if csv_out is not None else None
     counts = {"turns": 0, "whole": 0, "points": 0}

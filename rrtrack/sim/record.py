@@ -24,10 +24,10 @@ GROUND_TRUTH_TOPIC = "/rrtrack/ground_truth"
 METADATA_TOPIC = "/rrtrack/sim_metadata"
 
 
-def truth_csv_path(mcap_path: str | Path) -> Path:
-    """`run.mcap` -> `run.gt.csv`, in the same folder."""
-    p = Path(mcap_path)
-    stem = p.name[: -len(".mcap")] if p.name.endswith(".mcap") else p.name
+def truth_csv_path(recording_path: str | Path) -> Path:
+    """`run.mcap` (or the packets, `run.pcap`) -> `run.gt.csv`, in the same folder."""
+    p = Path(recording_path)
+    stem = next((p.name[: -len(s)] for s in (".mcap", ".pcap") if p.name.endswith(s)), p.name)
     return p.with_name(stem + ".gt.csv")
 
 
