@@ -33,6 +33,7 @@ from rrtrack import config as config_mod
 from rrtrack.errors import ConfigError
 from rrtrack.io import open_source
 from rrtrack.io.prefetch import prefetch, prefetch_process
+from rrtrack.io.registry import is_live
 from rrtrack.methods import make_method
 from rrtrack.methods.base import Method
 from rrtrack.sinks.summary import SummarySink
@@ -148,7 +149,7 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     out_dir = Path(out_dir)
     cfg = config_mod.load(config_path)
     the_method = make_method(method, cfg, svm_model=svm_model)
-    if str(input_path).startswith(("udp://", "ouster://")):
+    if is_live(input_path):
         # Before the port is bound: the first scan would otherwise pay the numba cache load
         # (0.2-0.6 s measured) while the sensor streams, and the scans behind it would wait.
         warm_up(method, cfg)
@@ -161,13 +162,13 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     total = None if live else next((t.count for t in info.topics if t.name == info.topic), None)
     if total is not None:
         total = max(0, (min(total, stop) if stop is not None else total) - start)
-    meta = {"input": str(input_path), "format": info.format, "topic": info.topic, "method": method,
-            "config": str(out_dir / "config.toml")}
+    facts = {"input": str(input_path), "format": info.format, "topic": info.topic, "method": method,
+             "config": str(out_dir / "config.toml")}
     recording_id = str(uuid.uuid4())  # shared by run.rrd and run.mcap: a replay rebuilds the same record
     with ExitStack() as stack:
         if callable(getattr(reader, "close", None)):  # a live source's socket and receiver thread
             stack.callback(reader.close)
-        summary = SummarySink(out_dir / "summary.json", meta=meta)
+        summary = SummarySink(out_dir / "summary.json", meta=facts)
         sinks: list[Sink] = [stack.enter_context(TracksCsvSink(out_dir / "tracks.csv")), stack.enter_context(summary)]
         archive_sink = None
         if archive:

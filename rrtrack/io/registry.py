@@ -103,6 +103,15 @@ def _load_builtin_readers() -> None:
     from rrtrack.io import arrays, mcap, ouster, pcd, rosbag, velodyne  # noqa: F401
 
 
+#: URL schemes of the live sources `open_source` knows.
+LIVE_SCHEMES = ("udp://", "ouster://")
+
+
+def is_live(path: str | Path) -> bool:
+    """True for a live source's address (`udp://...`, `ouster://...`), not a file."""
+    return str(path).startswith(LIVE_SCHEMES)
+
+
 def open_source(path: str | Path, *, format: str | None = None, topic: str | None = None,
                 sensor: str | None = None, meta: str | Path | None = None) -> Reader:
     """The reader for `path`: a recording, or a live source.
@@ -124,7 +133,7 @@ def open_source(path: str | Path, *, format: str | None = None, topic: str | Non
         ConfigError: `sensor` is given for a reader of decoded clouds, or names no known model.
     """
     url = str(path)
-    if url.startswith("udp://") or url.startswith("ouster://"):  # before Path(), which folds the //
+    if is_live(url):  # before Path(), which folds the //
         if format is not None:
             raise ConfigError("--format", f"not used with a live source ({url})")
         if url.startswith("udp://"):
