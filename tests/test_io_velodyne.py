@@ -59,8 +59,42 @@ def _reference_xyz(parts: tuple[str, ...]) -> np.ndarray:
     return next(open_source(shared_data(*parts)).frames()).points_xyz
 
 
-def _block_azimuths(packets: list[tuple[int, bytes]]) -> np.ndarray:
-    return np.array(sorted({struct.unpack_from("<H", p, 100 * b + 2)[0] for _, p in packets for b in range(12)}))
+def _nebula_firing_positions(
+    reference: np.ndarray, pcd: tuple[str, ...], scans: list[tuple[str, list[tuple[int, bytes]]]], tree: cKDTree,
+) -> np.ndarray:
+    """Distance to our points of each reference point moved from nebula's block azimuth to its firing's.
+
+    A reference point at a dual-return packet's raw pair azimuth A may be (a) block 10/11 at A, fired
+    (seq x 55.296 + order x 2.304) us after the pair's start, or (b) the second block of the previous
+    pair, fired that long after the previous pair's azimuth; its ring gives the firing order (VLP-16
+    fires rings 0, 2, .., 14, 1, 3, .., 15). inf where neither applies.
+    """
+    raw = open(shared_data(*pcd), "rb").read()
+    ring = np.frombuffer(raw[raw.index(b"DATA binary\n") + 12:], np.dtype([("pad", "V14"), ("channel", "<u2"), ("rest", "V16")]))["channel"]
+    order = np.where(ring % 2 == 0, ring // 2, ring // 2 + 8).astype(float)
+    pairs: dict[int, tuple[int, float, int | None]] = {}  # raw azimuth -> (pair, step per pair, previous pair's azimuth)
+    for _, packets in scans:
+        for _, payload in packets:
+            rotation = [struct.unpack_from("<H", payload, 100 * b + 2)[0] for b in range(0, 12, 2)]
+            step = ((rotation[-1] - rotation[0]) % 36000) / 5
+            for k, a in enumerate(rotation):
+                pairs[a] = (k, step, rotation[k - 1] if k else None)
+    ref_az = np.round(np.degrees(np.arctan2(-reference[:, 1], reference[:, 0])) % 360 * 100).astype(int) % 36000
+    xy = np.hypot(reference[:, 0], reference[:, 1])
+    best = np.full(len(reference), np.inf)
+    for seq in (0, 1):
+        fraction = (seq * 55.296 + order * 2.304) / 110.592
+        for case in ("last pair", "second block"):
+            azimuth = np.full(len(reference), np.nan)
+            for i, a in enumerate(ref_az):
+                k, step, previous = pairs.get(int(a), (-1, 0.0, None))
+                start = a if case == "last pair" and k == 5 else previous if case == "second block" else None
+                if start is not None:
+                    azimuth[i] = np.radians((start + step * fraction[i]) / 100)
+            moved = np.stack([xy * np.cos(azimuth), -xy * np.sin(azimuth), reference[:, 2]], axis=1)
+            valid = ~np.isnan(azimuth)
+            best[valid] = np.minimum(best[valid], tree.query(moved[valid])[0])
+    return best
 
 
 def _pcap_records(path: Path, records: list[tuple[int, bytes]]) -> None:
@@ -140,15 +174,18 @@ def test_vlp16_bag_matches_nebula_reference() -> None:
     assert np.mean(distance <= 0.02) > 0.985 and np.median(distance) < 0.006
     # nebula cuts its turn at 0 deg point by point, our turns end with the packet that straddles 0
     # deg: the reference's first degrees are in our previous turn.
-    both = np.concatenate([frames[2].points_xyz, frames[3].points_xyz])
-    distance, _ = cKDTree(both).query(reference)
-    # nebula puts some firings at their block's raw azimuth (no firing-time interpolation):
-    # the only reference points farther than 2 cm, and none farther than 5 cm.
-    block_az = _block_azimuths(_bag_scans(VLP16_BAG)[3][1])
-    ref_az = np.round(np.degrees(np.arctan2(-reference[:, 1], reference[:, 0])) % 360 * 100).astype(int)
-    raw_azimuth = np.isin(ref_az, block_az) | np.isin(ref_az + 1, block_az) | np.isin(ref_az - 1, block_az)
-    assert distance[~raw_azimuth].max() <= 0.02
+    tree = cKDTree(np.concatenate([frames[2].points_xyz, frames[3].points_xyz]))
+    distance, _ = tree.query(reference)
     assert distance.max() < 0.05
+    # The rest is nebula's azimuths in dual-return packets, not its points: its decoder carries
+    # `azimuth = azimuth_next` from block to block, so (a) the second block of a pair (the distinct
+    # strongest return) sits at the next pair's raw azimuth, and (b) the last pair (blocks 10, 11)
+    # gets an azimuth step of 0, its raw azimuth with no firing-time interpolation. Put those points
+    # where their firing puts them (range, ring and height are nebula's own) and every reference
+    # point has a decoded point within 2 cm.
+    unexplained = distance > 0.02
+    distance = np.minimum(distance, _nebula_firing_positions(reference, VLP16_PCD, _bag_scans(VLP16_BAG)[2:], tree))
+    assert unexplained.sum() == 137 and distance.max() <= 0.02 and np.median(distance) < 0.006
 
 
 @pytest.mark.real_data
