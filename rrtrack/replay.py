@@ -7,6 +7,12 @@ per-point `stage` and `object` fields, the stage records (the svm method's learn
 from the `rrtrack.*` JSON channels, the warnings from the foxglove.Log channel, background
 learning, floor_from_sensor and per-stage stats from the frame record.
 
+A stages archive (`rrtrack run --archive stages`) holds no cloud: each `Frame` is read from the
+recording its metadata names (`rrtrack.archive.source.Source`: found where the run found it or
+where the caller says, content hash checked first, re-opened with the run's reader, topic and
+sensor model), taken in step with the frame records by index, stamp and sensor frame; the
+per-point records are packed in the frame record. Everything else is read as from a full one.
+
 The records come back typed: `SvmRecords` (method "svm") when the frame has the svm method's
 records, else `VotingRecords` (method "voting": an archive does not say whether the voting or
 the hybrid method wrote them), and None for a frame whose frame record lists no stage record
@@ -46,10 +52,12 @@ from rrtrack.archive.format import (
     decode_membership,
     point_fields,
 )
-from rrtrack.errors import CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning
+from rrtrack.archive.source import Source
+from rrtrack.errors import ConfigError, CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning
+from rrtrack.io import open_source
 from rrtrack.io.mcap import MAGIC, ROS_CLOUD_SCHEMAS, Damage, Lost, McapFile, read_layout
 from rrtrack.io.pointcloud2 import cloud_from_ros, decode_cloud
-from rrtrack.types import FrameResult, StageStats, SvmRecords, VotingRecords
+from rrtrack.types import Frame, FrameResult, StageStats, SvmRecords, VotingRecords
 
 # Errors the mcap library raises on a damaged first record (archive_metadata).
 _DAMAGE = (McapError, EOFError, ValueError, KeyError, IndexError, OSError, RuntimeError, AssertionError)
@@ -92,18 +100,34 @@ def is_archive(path: str | Path) -> bool:
     return Path(path).is_file() and archive_metadata(path) is not None
 
 
-def read_archive(path: str | Path) -> Iterator[FrameResult]:
+def read_archive(path: str | Path, *, source: str | Path | None = None) -> Iterator[FrameResult]:
     """The FrameResults an archive holds, in the order they were written.
+
+    A full archive holds its input clouds; a stages archive names its source instead, and the
+    frames are read from that recording (`source` when it was moved; see `open_archive`).
 
     Every chunk is checked against its CRC (`rrtrack.io.mcap.McapFile`): the frames a damaged
     chunk held are dropped with one `InputWarning` naming the chunk, never rebuilt from what is
     left of them, and reading goes on with the next intact frame.
 
     Raises:
-        InputNotFoundError: no such file.
-        CorruptInputError: not an rrtrack archive, or written without the input cloud
-            (`keep_input=False`: there are no points to rebuild frames from).
+        InputNotFoundError: no such file; a stages archive's source is missing.
+        CorruptInputError: not an rrtrack archive, written without the input cloud and naming no
+            source (`keep_input=False`: there are no points to rebuild frames from), a source
+            whose content changed or whose frames do not line up with the archive's.
+        ConfigError: `source` given for a full archive.
         EmptyInputError: an intact archive without frames.
+    """
+    yield from open_archive(path, source=source)
+
+
+def open_archive(path: str | Path, *, source: str | Path | None = None) -> Iterator[FrameResult]:
+    """`read_archive`, with every check that needs no frame made now (not on the first `next`).
+
+    For a stages archive that is finding its source (`source`, else where the run found it)
+    and checking its content hash (the whole recording is read once), then opening it with the
+    reader, topic and sensor model the run used: a caller can refuse a replay before it writes
+    anything. Raises what `read_archive` does.
     """
     path = Path(path)
     if not path.is_file():
@@ -112,8 +136,66 @@ def read_archive(path: str | Path) -> Iterator[FrameResult]:
     if meta is None:
         raise CorruptInputError(path, "not an rrtrack archive (no rrtrack.archive metadata record)",
                                 "run a raw recording through `rrtrack run` first")
-    if meta.get("keep_input") == "false":
+    named = Source.from_metadata(meta)
+    if meta.get("keep_input") == "false" and named is None:
         raise CorruptInputError(path, "archive written without the input cloud (keep_input=False)", "replay needs the points")
+    if named is None:
+        if source is not None:
+            raise ConfigError("--source", f"{path} is a full archive: it holds its input clouds and names no source")
+        return _read(path, None)
+    return _read(path, _SourceFrames(named, named.locate(archive=path, override=source), archive=path))
+
+
+class _SourceFrames:
+    """The frames of a stages archive's source, taken in step with the archive's frame records."""
+
+    def __init__(self, named: Source, found: Path, *, archive: Path) -> None:
+        self.where = found
+        self.reader = open_source(found, format=named.format or None, topic=named.topic or None,
+                                  sensor=named.sensor or None)
+        chosen = self.reader.info().topic
+        if named.chosen_topic and chosen != named.chosen_topic:
+            raise CorruptInputError(found, f"is read on topic {chosen!r}, the run that wrote {archive} read "
+                                           f"{named.chosen_topic!r}")
+        self._frames = self.reader.frames()
+
+    def take(self, record: dict[str, Any], *, where: str) -> Frame:
+        """The source's frame the frame record `record` was made from (earlier ones are skipped:
+        a run over frames A:B, or frames lost in a damaged chunk).
+
+        Raises:
+            CorruptInputError: the source has no such frame, or its stamp or sensor frame differ.
+        """
+        index, stamp_ns = int(record["index"]), int(record["stamp_ns"])
+        for frame in self._frames:
+            if frame.index < index:
+                continue
+            if frame.index == index and frame.stamp_ns == stamp_ns and frame.frame_id == record["frame_id"]:
+                return frame
+            raise CorruptInputError(where, f"frame #{index} (stamp {stamp_ns} ns, {record['frame_id']!r}) does not line up "
+                                           f"with the source's frame #{frame.index} (stamp {frame.stamp_ns} ns, "
+                                           f"{frame.frame_id!r}) in {self.where}",
+                                    "the source is not read as when the archive was written")
+        raise CorruptInputError(where, f"the source {self.where} ends before frame #{index}")
+
+    def close(self) -> None:
+        close = getattr(self._frames, "close", None)
+        if callable(close):
+            close()
+        close = getattr(self.reader, "close", None)
+        if callable(close):
+            close()
+
+
+def _read(path: Path, source: _SourceFrames | None) -> Iterator[FrameResult]:
+    try:
+        yield from _read_frames(path, source)
+    finally:
+        if source is not None:
+            source.close()
+
+
+def _read_frames(path: Path, source: _SourceFrames | None) -> Iterator[FrameResult]:
     types = record_types()
     factories = (Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory())
     decoders: dict[int, Callable[[bytes], Any]] = {}
@@ -180,7 +262,7 @@ def read_archive(path: str | Path) -> Iterator[FrameResult]:
                     try:
                         if pending.times != {message.log_time}:
                             raise CorruptInputError(where, "frame begun in a damaged chunk")
-                        result = _frame_result(decoded, pending, types, where=where)
+                        result = _frame_result(decoded, pending, types, where=where, source=source)
                     except CorruptInputError:
                         dropped += 1
                         warnings.warn(f"{path}: dropped the frame at log time {message.log_time / 1e9:.3f} s: its first "
@@ -188,7 +270,7 @@ def read_archive(path: str | Path) -> Iterator[FrameResult]:
                         pending = _Pending()
                         continue
                 else:
-                    result = _frame_result(decoded, pending, types, where=where)
+                    result = _frame_result(decoded, pending, types, where=where, source=source)
                 yield result
                 count += 1
                 pending = _Pending()
@@ -239,14 +321,22 @@ def _archive_damage_line(path: Path, damage: Damage, stamps: list[int], count: i
     return f"{line}; dropped {len(stamps)} frame(s) {after} (log time {named})"
 
 
-def _frame_result(record: dict[str, Any], frame_messages: _Pending, types: dict[str, type], *, where: str) -> FrameResult:
+def _frame_result(record: dict[str, Any], frame_messages: _Pending, types: dict[str, type], *, where: str,
+                  source: _SourceFrames | None) -> FrameResult:
     pending, logs = frame_messages.messages, frame_messages.logs
-    if "cloud" not in pending:
-        raise CorruptInputError(where, "frame record without its cloud")
-    msg, log_time, topic = pending["cloud"]
-    cloud = cloud_from_ros(msg, where=f"{where}:{topic}")
-    frame = decode_cloud(cloud, index=int(record["index"]), where=f"{where}:{topic}", fallback_stamp_ns=log_time)
-    stage, obj = point_fields(cloud, frame, where=where)
+    stage: np.ndarray | None
+    obj: np.ndarray | None
+    if source is not None:  # a stages archive: the frame from its source, the per-point records packed
+        if "cloud" in record["membership"].values():
+            raise CorruptInputError(where, "per-point records said to be in a cloud a stages archive does not hold")
+        frame, stage, obj = source.take(record, where=where), None, None
+    else:
+        if "cloud" not in pending:
+            raise CorruptInputError(where, "frame record without its cloud")
+        msg, log_time, topic = pending["cloud"]
+        cloud = cloud_from_ros(msg, where=f"{where}:{topic}")
+        frame = decode_cloud(cloud, index=int(record["index"]), where=f"{where}:{topic}", fallback_stamp_ns=log_time)
+        stage, obj = point_fields(cloud, frame, where=where)
     listed = {name for name, present in record["records"].items() if present}
     kind = "svm" if _SVM_TOPICS & pending.keys() else "voting"
     messages: dict[RecordChannel, dict[str, Any]] = {}
@@ -270,8 +360,8 @@ def _frame_result(record: dict[str, Any], frame_messages: _Pending, types: dict[
     )
 
 
-def _records(kind: str, messages: dict[RecordChannel, dict[str, Any]], record: dict[str, Any], stage: np.ndarray,
-             obj: np.ndarray, types: dict[str, type], *, where: str) -> VotingRecords | SvmRecords:
+def _records(kind: str, messages: dict[RecordChannel, dict[str, Any]], record: dict[str, Any], stage: np.ndarray | None,
+             obj: np.ndarray | None, types: dict[str, type], *, where: str) -> VotingRecords | SvmRecords:
     """The frame's typed records: every record of its kind, the per-point ones from the membership."""
     points = decode_membership(record["membership"], kind, stage, obj, where=where)
     fields = {}

@@ -68,10 +68,18 @@ def frame_range(spec: str | None) -> tuple[int, int | None]:
 
 def frames_of(reader: Any, *, frames: str | tuple[int, int | None] | None = None, prefetch_depth: int = 0) -> Iterator[Frame]:
     """The reader's frames in a range, decoded ahead in another process (or a thread) when
-    `prefetch_depth` > 0: decoding then overlaps the method."""
+    `prefetch_depth` > 0: decoding then overlaps the method.
+
+    The frames are those of `islice(reader.frames(), start, stop)`; a reader with
+    `frames_from(start)` (`rrtrack.io.registry.Reader`) passes over the first `start` without
+    decoding them, so a time segment late in a long recording starts at once.
+    """
     start, stop = frame_range(frames) if frames is None or isinstance(frames, str) else frames
 
     def frames_in() -> Iterator[Frame]:
+        skip_to = getattr(reader, "frames_from", None)
+        if start > 0 and callable(skip_to):
+            return itertools.islice(skip_to(start), None if stop is None else stop - start)
         return itertools.islice(reader.frames(), start, stop)
 
     if prefetch_depth <= 0 or getattr(reader, "live", False):  # a live source has its own receiver and queue
@@ -119,14 +127,16 @@ def track(source: str | Path | Any, method: str | Method = "voting", *, config: 
 
 def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, topic: str | None = None,
         config_path: str | Path | None = None, frames: str | None = None, quiet: bool = True, method: str = "voting",
-        prefetch_depth: int = 4, archive: bool = False, rrd: bool = False, viewer: bool = False, web: bool = False,
+        prefetch_depth: int = 4, archive: bool | str = False, rrd: bool = False, viewer: bool = False, web: bool = False,
         svm_model: str | Path | None = None, on_web_url: Any = None, duration_s: float | None = None,
         sensor: str | None = None, meta: str | Path | None = None, publish_port: int | None = None, publish_host: str = "127.0.0.1",
-        on_publish_url: Any = None, tracks_out: Any = None) -> dict[str, Any]:
+        on_publish_url: Any = None, tracks_out: Any = None, on_frame: Any = None) -> dict[str, Any]:
     """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
 
-    Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap,
-    `rrd` OUTDIR/run.rrd; `viewer` / `web` stream to a live Rerun viewer (`on_web_url(url)` is
+    Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap
+    ("full" or True: every stage and the input clouds; "stages": every stage, naming the input
+    by path and content hash instead of copying its clouds, `rrtrack.archive.source`), `rrd`
+    OUTDIR/run.rrd; `viewer` / `web` stream to a live Rerun viewer (`on_web_url(url)` is
     called with the web viewer's address). `publish_port` serves the run live on a Foxglove
     WebSocket server (`publish_host`, 127.0.0.1 by default; `on_publish_url(url, app_url)`), and
     `tracks_out` ("-" for stdout, a path, or a stream) writes the tracks as JSON lines as they come. Library callers get neither record by default (the
@@ -146,9 +156,16 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         RrtrackError: an input that cannot be read (see `rrtrack.errors`).
         KeyboardInterrupt: the run was interrupted (after closing its outputs).
     """
+    from rrtrack.archive.format import archive_kind
+    from rrtrack.archive.source import Source
+
     out_dir = Path(out_dir)
     cfg = config_mod.load(config_path)
     the_method = make_method(method, cfg, svm_model=svm_model)
+    kind = archive_kind(archive)
+    if kind == "stages" and is_live(input_path):
+        raise ConfigError("--archive stages", f"{input_path} is a live source: there is no recording to name",
+                          "use --archive full to keep its clouds")
     if is_live(input_path):
         # Before the port is bound: the first scan would otherwise pay the numba cache load
         # (0.2-0.6 s measured) while the sensor streams, and the scans behind it would wait.
@@ -156,6 +173,9 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     reader = open_source(input_path, format=fmt, topic=topic, sensor=sensor, meta=meta)
     live = bool(getattr(reader, "live", False))
     info = reader.info()  # a live source binds its port here: a port in use fails before anything is written
+    # A stages archive names its input by content: hashed before anything is written.
+    source = Source.of(input_path, format=info.format, topic=topic, chosen_topic=info.topic, sensor=sensor) \
+        if kind == "stages" else None
     start, stop = frame_range(frames)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.toml").write_text(config_mod.dumps(cfg))
@@ -171,11 +191,12 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         summary = SummarySink(out_dir / "summary.json", meta=facts)
         sinks: list[Sink] = [stack.enter_context(TracksCsvSink(out_dir / "tracks.csv")), stack.enter_context(summary)]
         archive_sink = None
-        if archive:
+        if kind is not None:
             from rrtrack.sinks.archive import McapArchiveSink
 
             archive_sink = stack.enter_context(McapArchiveSink(out_dir / "run.mcap", input_topic=info.topic or "/points",
-                                                               recording_id=recording_id))
+                                                               recording_id=recording_id, keep_input=source is None,
+                                                               source=source))
             sinks.append(archive_sink)
         if rrd or viewer or web:
             from rrtrack.sinks.rerun import RerunSink
@@ -202,9 +223,14 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         received = getattr(reader, "received_ns", None) if live else None
         latency_sink = next((s for s in sinks if callable(getattr(s, "write_latency", None))), None)
         latency_ms: list[float] = []
+        floor_from_sensor = None  # the last frame's that had one, for summary.json (batch's floor-frame map)
         try:
             for result in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
                 bar.update(1)
+                if result.floor_from_sensor is not None:
+                    floor_from_sensor = result.floor_from_sensor
+                if on_frame is not None:  # rrtrack batch's progress
+                    on_frame(result.frame.index)
                 if received is not None and (t := received.pop(result.frame.index, None)) is not None:
                     latency_ms.append((time.monotonic_ns() - t) * 1e-6)  # last packet in -> every output written
                     if latency_sink is not None:  # on the Rerun timeline too
@@ -217,8 +243,14 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                 summary.meta["stopped"] = f"{stop_request.reason} after {summary.frames} frame(s)"
             if live:
                 summary.meta["live"] = live_summary(reader, latency_ms)
+            summary.meta["floor_from_sensor"] = None if floor_from_sensor is None else \
+                [[float(v) for v in row] for row in floor_from_sensor]
             if archive_sink is not None:  # bandwidth as published (voting paper Table 4)
                 summary.meta["bandwidth"] = bandwidth(archive_sink.bytes_per_stage, summary)
+                archive_sink.close()  # finished (idempotent): its size on disk, index and footer included
+                size = (out_dir / "run.mcap").stat().st_size
+                summary.meta["archive"] = {"kind": kind, "bytes": size,
+                                           "bytes_per_frame": round(size / summary.frames, 1) if summary.frames else None}
             if live_sink is not None:  # ... and measured on the wire, for the clients subscribed
                 summary.meta["bandwidth_wire"] = bandwidth(live_sink.bytes_per_stage, summary)
                 summary.meta["wire_bytes_per_topic"] = live_sink.mean_bytes_per_frame()

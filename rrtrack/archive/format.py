@@ -61,6 +61,13 @@ point's object row, -1 for none (for the svm method: its cluster, `Clusters.labe
 
 The stage records are JSON (`rrtrack.archive.codec`: arrays readable or packed, exact either
 way); per-object tables are readable, per-voxel and per-point arrays packed (`RecordChannel.packed`).
+
+Two kinds of archive (`ARCHIVE_KINDS`, `rrtrack run --archive full|stages`): a *full* archive is
+the above; a *stages* archive has every message but the input cloud (metadata `keep_input`
+"false", no ros2 profile), the per-point records packed into the frame record's `membership`
+(`packed_membership`), and names its source in the metadata (`source_path`, `source_abspath`,
+`source_sha256`, `source_format`, `source_topic`, `source_chosen_topic`, `source_sensor`:
+`rrtrack.archive.source.Source`), from which `rrtrack.replay` reads the frames back.
 """
 
 from __future__ import annotations
@@ -71,13 +78,29 @@ from typing import Any
 import numpy as np
 
 from rrtrack.archive.codec import decode_array, encode_array, pack_array, record_jsonschema
-from rrtrack.errors import CorruptInputError
+from rrtrack.errors import ConfigError, CorruptInputError
 from rrtrack.io.pointcloud2 import CloudBuffer, encode_cloud, structured_dtype
 from rrtrack.types import Frame, FrameResult
 
 ARCHIVE_METADATA = "rrtrack.archive"  # name of the MCAP metadata record that marks an archive
 FORMAT_VERSION = "1"
 FLOOR_FRAME = "floor"
+ARCHIVE_KINDS = ("full", "stages")  # with the input clouds, or naming the recording instead
+
+
+def archive_kind(archive: bool | str | None) -> str | None:
+    """"full", "stages" or None (no archive) from `run(archive=...)`: True is "full", False or None none.
+
+    Raises:
+        ConfigError: any other value.
+    """
+    if archive is None or archive is False:
+        return None
+    if archive is True:
+        return "full"
+    if archive in ARCHIVE_KINDS:
+        return str(archive)
+    raise ConfigError("--archive", f"{archive!r} is not an archive kind", "full (with the input clouds) or stages")
 
 # Bits of the per-point `stage` field.
 FOREGROUND = 1
@@ -310,13 +333,42 @@ def membership(result: FrameResult) -> tuple[np.ndarray, np.ndarray, dict[str, A
 
 
 def packed_membership(result: FrameResult) -> dict[str, Any]:
-    """The per-point records packed into the frame record, for an archive without the cloud."""
+    """The per-point records packed into the frame record, for an archive without the cloud.
+
+    `roi_index` (svm: `kept`, most of the cloud) goes as a bit per point (`{"index_mask": ...}`)
+    when it is an ascending int32 index into the frame and that is smaller than the packed
+    indices: 4 kB per OS1-32 frame instead of 55 kB compressed, measured on simulated case 4.
+    """
     p = _point_records(result)
-    how = {k: (pack_array(v) if isinstance(v, np.ndarray) else v)
-           for k, v in (("foreground", p.foreground), ("roi_index", p.roi_index), (p.field, p.point_object))}
+    how = {"foreground": None if p.foreground is None else pack_array(p.foreground),
+           "roi_index": _pack_index(p.roi_index, len(result.frame)),
+           p.field: None if p.point_object is None else pack_array(p.point_object)}
     if p.point_index is not None:
         how["point_index"] = _point_index_how(p.point_index, p.point_object)
     return how
+
+
+def _pack_index(index: np.ndarray, n: int) -> dict[str, Any]:
+    """An index array packed, or as the mask of the points it selects when it is ascending int32
+    within [0, n) and the mask is smaller (`_unpack_index` restores either exactly)."""
+    packed = pack_array(index)
+    ascending = (index.dtype == np.int32 and index.ndim == 1 and index.size > 0 and int(index[0]) >= 0
+                 and int(index[-1]) < n and bool(np.all(index[1:] > index[:-1])))
+    if not ascending or (n + 7) // 8 >= index.size * _narrowest_itemsize(packed):
+        return packed
+    mask = np.zeros(n, bool)
+    mask[index] = True
+    return {"index_mask": pack_array(mask), "dtype": "int32"}
+
+
+def _narrowest_itemsize(packed: dict[str, Any]) -> int:
+    return np.dtype(packed["stored"]).itemsize if packed["stored"] != "bits" else 1
+
+
+def _unpack_index(v: dict[str, Any]) -> np.ndarray:
+    if "index_mask" in v:
+        return np.flatnonzero(decode_array(v["index_mask"])).astype(v["dtype"])
+    return decode_array(v)
 
 
 def derived_point_index(labels: np.ndarray) -> np.ndarray:
@@ -385,8 +437,10 @@ class PointRecords:
     objects: dict[str, np.ndarray | None]
 
 
-def decode_membership(how: dict[str, Any], kind: str, stage: np.ndarray, obj: np.ndarray, *, where: str) -> PointRecords:
-    """Inverse of `membership` / `packed_membership`, from the cloud's `stage` and `object` fields.
+def decode_membership(how: dict[str, Any], kind: str, stage: np.ndarray | None, obj: np.ndarray | None, *,
+                      where: str) -> PointRecords:
+    """Inverse of `membership` / `packed_membership`, from the cloud's `stage` and `object` fields
+    (None for an archive without the cloud: every per-point record is then packed).
 
     Raises:
         CorruptInputError: object ids in the cloud without the ROI membership, or clusters without
@@ -397,7 +451,7 @@ def decode_membership(how: dict[str, Any], kind: str, stage: np.ndarray, obj: np
         v = how.get(name)
         if v is None:
             return None
-        return from_cloud() if v == "cloud" else decode_array(v)
+        return from_cloud() if v == "cloud" else _unpack_index(v)
 
     foreground = per_point("foreground", lambda: (stage & FOREGROUND) != 0)
     roi_index = per_point("roi_index", lambda: np.flatnonzero(stage & IN_ROI).astype(np.int32))

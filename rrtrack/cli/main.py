@@ -20,7 +20,7 @@ from rrtrack import __version__
 from rrtrack.errors import InputWarning, RrtrackError
 
 # Subcommand modules, in the order `rrtrack --help` lists them.
-COMMANDS = ("info", "run", "replay", "send")
+COMMANDS = ("info", "run", "batch", "replay", "send")
 _OPTIONAL_COMMANDS = ("sim", "eval", "demo")
 
 

@@ -1,7 +1,8 @@
 """`rrtrack replay FILE.mcap|FILE.rrd [--web] [--save OUT.rrd]`: open a run in the Rerun viewer.
 
 * an rrtrack archive (`run.mcap`): read back into FrameResults and drawn through the same Rerun
-  sink as a live run (one code path draws both);
+  sink as a live run (one code path draws both); a stages archive's clouds are read from the
+  recording it names (`--source PATH` when it moved; its content hash is checked first);
 * any other recording rrtrack reads (a raw sensor MCAP, a bag ...): run through a method
   (`--method voting|svm|hybrid`, the library's run loop `rrtrack.runner.track`) as it is drawn;
 * an `.rrd`: opened in the viewer as it is.
@@ -21,7 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from rrtrack.cli.common import METHODS
-from rrtrack.errors import InputNotFoundError, RrtrackError
+from rrtrack.errors import ConfigError, InputNotFoundError, RrtrackError
 from rrtrack.types import FrameResult
 
 
@@ -35,23 +36,30 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML config for running a raw recording through the method")
     p.add_argument("--topic", help="point-cloud topic of a raw recording")
     p.add_argument("--frames", metavar="A:B", help="replay frames A (inclusive) to B (exclusive) only")
+    p.add_argument("--source", metavar="PATH", help="a stages archive's input recording, when it is no longer where "
+                   "the run read it (its content hash is checked all the same)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
 def results(path: Path, *, config: str | None, topic: str | None, method: str = "voting",
-            frames: str | None = None) -> Iterator[FrameResult]:
-    """FrameResults of an archive, or of a raw recording run through `method`, frames A:B."""
+            frames: str | None = None, source: str | None = None) -> Iterator[FrameResult]:
+    """FrameResults of an archive, or of a raw recording run through `method`, frames A:B.
+
+    An archive is checked now (a stages archive's source found and its hash checked), a raw
+    recording when its first frame is asked for.
+    """
     import itertools
 
-    from rrtrack.replay import is_archive, read_archive
+    from rrtrack.replay import is_archive, open_archive
     from rrtrack.runner import frame_range, track
 
     start, stop = frame_range(frames)
     if path.suffix.lower() == ".mcap" and is_archive(path):
-        yield from itertools.islice(read_archive(path), start, stop)
-        return
-    yield from track(path, method, config=config, topic=topic, frames=(start, stop))
+        return itertools.islice(open_archive(path, source=source), start, stop)
+    if source is not None:
+        raise ConfigError("--source", f"{path} is not an rrtrack archive", "--source is for a stages archive's input")
+    return track(path, method, config=config, topic=topic, frames=(start, stop))
 
 
 def _viewer_binary() -> str:
@@ -89,13 +97,14 @@ def run(args: argparse.Namespace) -> int:
 
     meta = archive_metadata(path) if path.suffix.lower() == ".mcap" else None
     recording_id = (meta or {}).get("recording_id") or None  # the live run's: same record again
+    # Before the sink: a stages archive whose source is missing or changed writes nothing.
+    frames = results(path, config=args.config, topic=args.topic, method=args.method, frames=args.frames, source=args.source)
     sink = RerunSink(args.save, spawn=not args.save and not args.web, serve_web=bool(args.web), recording_id=recording_id)
     if sink.web_url:
         print(f"Rerun web viewer: {sink.web_url}", file=sys.stderr)
     n = 0
     with sink:
-        for result in tqdm(results(path, config=args.config, topic=args.topic, method=args.method, frames=args.frames),
-                           unit="frame", desc="rrtrack replay",
+        for result in tqdm(frames, unit="frame", desc="rrtrack replay",
                            disable=True if args.quiet else None, leave=False):
             sink.write(result)
             n += 1

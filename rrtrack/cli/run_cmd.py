@@ -25,7 +25,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     view = p.add_mutually_exclusive_group()
     view.add_argument("--viewer", action="store_true", help="stream to a live Rerun viewer while running")
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1 while running")
-    p.add_argument("--no-archive", action="store_true", help="do not write OUTDIR/run.mcap (the archive of every stage)")
+    kept = p.add_mutually_exclusive_group()
+    kept.add_argument("--archive", choices=("full", "stages"),
+                      help="what OUTDIR/run.mcap keeps: full (default; every stage and a copy of every input cloud) or "
+                           "stages (every stage, naming the input by path and content hash instead of copying its "
+                           "clouds: `rrtrack replay` reads them from the input)")
+    kept.add_argument("--no-archive", action="store_true", help="do not write OUTDIR/run.mcap (the archive of every stage)")
     p.add_argument("--no-rrd", action="store_true", help="do not write OUTDIR/run.rrd")
     p.add_argument("--publish", action="store_true",
                    help="serve the run live to Foxglove over WebSocket (layout: blueprints/foxglove.json)")
@@ -45,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     # With the tracks on stdout, everything else goes to stderr.
     say = sys.stderr if args.tracks_out == "-" else sys.stdout
     s = runner.run(args.input, out, fmt=args.format, topic=args.topic, config_path=args.config, frames=args.frames,
-                   quiet=args.quiet, method=args.method, archive=not args.no_archive, rrd=not args.no_rrd,
+                   quiet=args.quiet, method=args.method, archive=False if args.no_archive else args.archive or "full", rrd=not args.no_rrd,
                    viewer=args.viewer, web=args.web, svm_model=args.svm_model, duration_s=args.duration,
                    sensor=args.sensor, meta=args.meta, tracks_out=args.tracks_out,
                    publish_port=args.publish_port if args.publish else None, publish_host=args.publish_host,

@@ -356,14 +356,49 @@ class McapFile:
         self.path = path
         self.layout = layout
 
-    def scan(self, f: BinaryIO, *, topics: frozenset[str] | None = None, log_time_order: bool = True) -> Iterator[ScanItem]:
+    def scan(self, f: BinaryIO, *, topics: frozenset[str] | None = None, log_time_order: bool = True,
+             leave_out: frozenset[int] = frozenset()) -> Iterator[ScanItem]:
         """Messages of `topics` (all when None) as (schema, channel, message), with `Lost` and `Damage` items.
 
         Log-time order applies to an indexed read; a linear pass is always in file order.
+        `leave_out`: start offsets of chunks an indexed read passes over unread (`chunks_before`).
         """
         if self.layout.indexed:
-            return self._indexed(f, topics, log_time_order=log_time_order)
+            return self._indexed(f, topics, log_time_order=log_time_order, leave_out=leave_out)
         return self._linear(f, topics)
+
+    def topic_messages(self, f: BinaryIO, topic: str) -> list[tuple[int, int, int]] | None:
+        """(log time, chunk offset, offset in chunk) of every message on `topic`, in the order an
+        indexed read yields them, from the message indexes (no chunk decompressed); None when
+        the file is not indexed or a chunk holding the topic has no readable message index."""
+        summary = self.layout.summary
+        if not self.layout.indexed or summary is None:
+            return None
+        wanted = {cid for cid, c in summary.channels.items() if c.topic == topic}
+        out: list[tuple[int, int, int]] = []
+        for index in summary.chunk_indexes:
+            if index.message_index_offsets and not wanted & index.message_index_offsets.keys():
+                continue  # none of the topic's messages
+            entries = self._message_index(f, index)
+            if entries is None:
+                return None
+            out.extend((t, index.chunk_start_offset, at) for t, cid, at in entries if cid in wanted)
+        # The indexed read's heap order: log time, then chunk offset, then place in the chunk.
+        return sorted(out)
+
+    def chunks_before(self, f: BinaryIO, topic: str, skip: int) -> tuple[frozenset[int], int]:
+        """The chunks whose every `topic` message is among the first `skip` an indexed read yields
+        (start offsets), and how many `topic` messages they hold: what a reader may pass over
+        without decompressing. Leaving them out keeps every later message's place, since the
+        read's order is a merge sorted on keys the message indexes give. Empty when they do not
+        say (not indexed, no message index)."""
+        order = self.topic_messages(f, topic) if skip > 0 else None
+        if not order:
+            return frozenset(), 0
+        first = Counter(chunk for _, chunk, _ in order[:skip])
+        every = Counter(chunk for _, chunk, _ in order)
+        whole = frozenset(c for c, n in first.items() if n == every[c])
+        return whole, sum(every[c] for c in whole)
 
     # -- through the chunk index ----------------------------------------------------------
 
@@ -406,13 +441,14 @@ class McapFile:
             return None
         return tuple(sorted(entries, key=lambda e: e[2]))
 
-    def _indexed(self, f: BinaryIO, topics: frozenset[str] | None, *, log_time_order: bool) -> Iterator[ScanItem]:
+    def _indexed(self, f: BinaryIO, topics: frozenset[str] | None, *, log_time_order: bool,
+                 leave_out: frozenset[int] = frozenset()) -> Iterator[ScanItem]:
         summary = self.layout.summary
         assert summary is not None
         channels, schemas = dict(summary.channels), dict(summary.schemas)
         wanted = None if topics is None else {cid for cid, c in channels.items() if c.topic in topics}
-        chunks = [c for c in summary.chunk_indexes
-                  if wanted is None or not c.message_index_offsets or wanted & c.message_index_offsets.keys()]
+        chunks = [c for c in summary.chunk_indexes if c.chunk_start_offset not in leave_out
+                  and (wanted is None or not c.message_index_offsets or wanted & c.message_index_offsets.keys())]
         # A heap of (log time, chunk offset, position in chunk, tie, item): the order of mcap's
         # LogTimeOrderQueue, with Lost and Damage items of damaged chunks slotted in.
         heap: list[tuple[int, int, int, int, Any]] = []
@@ -796,6 +832,36 @@ class McapReader(Reader):
         A frame in a damaged chunk is dropped with an `InputWarning` and keeps its index (when
         the chunk's message index says where it was), so later frames keep theirs.
         """
+        return self._frames(skip=0)
+
+    def frames_from(self, start: int) -> Iterator[Frame]:
+        """`islice(self.frames(), start, None)`, without decoding the `start` frames passed over.
+
+        Through the chunk index (a complete summary), the chunks that hold only frames passed
+        over are not read at all (decompressing them is most of the cost: about 2.4 ms a
+        frame measured on OS1-32 recordings, the PointCloud2 decoding another 2); the frames
+        passed over in the chunk where `start` falls, and every one in a linear pass, are read
+        but never deserialised. The same frames come out with the same indexes. What differs,
+        on damaged files only: a chunk left unread is not checked, so damage inside it is not
+        warned of and its frames count as frames passed over (with `frames()` they would be
+        dropped and not counted); and a skipped message that would not decode is not noticed.
+        """
+        if start < 0:
+            raise ValueError(f"start must be >= 0, got {start}")
+        return self._frames(skip=start)
+
+    def time_span(self) -> tuple[int, int, int] | None:
+        """(messages, first log time ns, last log time ns) of the point-cloud topic, from the
+        chunks' message indexes (no chunk decompressed); None when the file is not indexed
+        or its message indexes do not say."""
+        topic = choose_topic(self._topics(), self.requested_topic, where=self.path)
+        with self._open() as f:
+            order = self._mcap().topic_messages(f, topic)
+        if not order:
+            return None
+        return len(order), min(t for t, _, _ in order), max(t for t, _, _ in order)
+
+    def _frames(self, *, skip: int) -> Iterator[Frame]:
         topics = self._topics()
         try:
             topic = choose_topic(topics, self.requested_topic, where=self.path)
@@ -815,8 +881,13 @@ class McapReader(Reader):
         lost: dict[int, list[tuple[int, int]]] = {}
         final: Damage | None = None
         with self._open() as f:
-            for item in mcap.scan(f, topics=frozenset((topic,)), log_time_order=True):
-                if isinstance(item, tuple):
+            leave_out, passed = mcap.chunks_before(f, topic, skip)
+            index = delivered = passed  # the frames in the chunks left unread, passed over
+            for item in mcap.scan(f, topics=frozenset((topic,)), log_time_order=True, leave_out=leave_out):
+                if isinstance(item, tuple) and delivered < skip:  # passed over, as islice would, undecoded
+                    index += 1
+                    delivered += 1
+                elif isinstance(item, tuple):
                     schema, channel, message = item
                     decode = decoders.get(channel.id)
                     if decode is None:

@@ -110,6 +110,12 @@ def _produce_into(make_items, q, stop, parent_pid: int | None = None) -> None:  
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         die_with_parent(parent_pid)
+        import warnings
+
+        def forward(message, category, filename, lineno, file=None, line=None):  # type: ignore[no-untyped-def]
+            q.put(_Warning(category, str(message)))  # issued again in the consumer: its filters and handlers see it
+
+        warnings.showwarning = forward
     try:
         for item in make_items():
             if isinstance(item, Frame):
@@ -144,6 +150,13 @@ class _EndMarker:
     """Picklable end-of-stream marker for the process queue."""
 
 
+class _Warning:
+    """A warning the decoding process issued, to be issued again by the consumer."""
+
+    def __init__(self, category: type[Warning], message: str) -> None:
+        self.category, self.message = category, message
+
+
 def prefetch_process(make_items, *, depth: int = 4) -> Iterator[T]:  # type: ignore[no-untyped-def]
     """Like `prefetch`, but decoding in a forked child process: true parallelism on two cores.
 
@@ -173,6 +186,11 @@ def prefetch_process(make_items, *, depth: int = 4) -> Iterator[T]:  # type: ign
                 continue
             if isinstance(item, _EndMarker):
                 return
+            if isinstance(item, _Warning):
+                import warnings
+
+                warnings.warn(item.message, item.category, stacklevel=2)
+                continue
             if isinstance(item, BaseException):
                 raise item
             if isinstance(item, tuple) and item and item[0] == "frame":

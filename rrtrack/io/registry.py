@@ -7,6 +7,7 @@ Readers yield `Frame`s lazily so a long recording streams in bounded memory.
 
 from __future__ import annotations
 
+import itertools
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -74,6 +75,12 @@ class Reader(ABC):
     def frames(self) -> Iterator[Frame]:
         """Decode the input's frames one at a time, in recording order, index from 0."""
 
+    def frames_from(self, start: int) -> Iterator[Frame]:
+        """The frames after the first `start` that `frames()` yields: `islice(frames(), start, None)`,
+        same frames, same `index` values. Readers that can pass over frames without decoding
+        them override this (`rrtrack.runner.frames_of` calls it for `--frames A:B`)."""
+        return itertools.islice(self.frames(), start, None)
+
     def __iter__(self) -> Iterator[Frame]:
         return self.frames()
 
@@ -110,6 +117,16 @@ LIVE_SCHEMES = ("udp://", "ouster://")
 def is_live(path: str | Path) -> bool:
     """True for a live source's address (`udp://...`, `ouster://...`), not a file."""
     return str(path).startswith(LIVE_SCHEMES)
+
+
+def detect(path: str | Path) -> str | None:
+    """The format name of the reader `open_source` would pick for `path`, or None (cheap: sniffing only)."""
+    _load_builtin_readers()
+    path = Path(path)
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return None
+    ordered = sorted(_READERS.values(), key=lambda c: (_SNIFF_ORDER + (c.format_name,)).index(c.format_name))
+    return next((cls.format_name for cls in ordered if cls.sniff(path)), None)
 
 
 def open_source(path: str | Path, *, format: str | None = None, topic: str | None = None,

@@ -37,6 +37,7 @@ from rrtrack.archive.format import (
     packed_membership,
     record_kind,
 )
+from rrtrack.archive.source import Source
 from rrtrack.io.pointcloud2 import CloudBuffer, PointField
 from rrtrack.io.write import POINTCLOUD2_MSGDEF, _typestore
 from rrtrack.sinks.archive.scene import Scene, frame_views
@@ -61,13 +62,18 @@ class McapArchiveSink:
     Args:
         path: output `.mcap` file.
         keep_input: write the input cloud (with per-point membership) on `input_topic`, which
-            makes the archive a valid input to `rrtrack run` and is what `rrtrack replay` draws.
+            makes the archive a valid input to `rrtrack run` and is what `rrtrack replay` draws
+            (a full archive). Without it the per-point records go packed into the frame record,
+            and replay needs `source` to find the clouds.
         input_topic: topic of the input cloud (keep the recording's own, e.g. `/ouster/points`).
         compression: chunk compression, "zstd", "lz4" or "none".
         frames_per_chunk: frames per chunk; the chunk is closed and the file flushed after that
             many frames (1: a crash loses at most the frame being written).
         recording_id: the Rerun recording id of the live run, stored so a replay can write the
             same record.
+        source: with `keep_input=False`, the recording the run read (`rrtrack.archive.source`),
+            named in the metadata so `rrtrack replay` can join the stage records with its clouds
+            (a stages archive, `rrtrack run --archive stages`).
 
     Attributes:
         bytes_per_stage: stage name -> serialized message bytes per frame (one entry per frame,
@@ -87,12 +93,15 @@ class McapArchiveSink:
         compression: Literal["zstd", "lz4", "none"] = "zstd",
         frames_per_chunk: int = 1,
         recording_id: str = "",
+        source: Source | None = None,
     ) -> None:
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
         from foxglove_schemas_protobuf.Log_pb2 import Log
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
         from mcap_protobuf.schema import build_file_descriptor_set
 
+        if keep_input and source is not None:
+            raise ValueError("an archive that keeps the input clouds names no source (source needs keep_input=False)")
         self.path = Path(path)
         self.keep_input = keep_input
         self.input_topic = input_topic
@@ -108,6 +117,7 @@ class McapArchiveSink:
             "keep_input": str(keep_input).lower(), "stage_bits": STAGE_BITS, "floor_frame": FLOOR_FRAME,
             # The Rerun recording id of the live run, so a replay can write the same record.
             "recording_id": recording_id,
+            **(source.metadata() if source is not None else {}),
         })
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = defaultdict(int)
