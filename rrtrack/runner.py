@@ -130,7 +130,8 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         prefetch_depth: int = 4, archive: bool | str = False, rrd: bool = False, viewer: bool = False, web: bool = False,
         svm_model: str | Path | None = None, on_web_url: Any = None, duration_s: float | None = None,
         sensor: str | None = None, meta: str | Path | None = None, publish_port: int | None = None, publish_host: str = "127.0.0.1",
-        on_publish_url: Any = None, tracks_out: Any = None, on_frame: Any = None) -> dict[str, Any]:
+        on_publish_url: Any = None, tracks_out: Any = None, on_frame: Any = None,
+        input_sha256: str | None = None) -> dict[str, Any]:
     """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
 
     Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap
@@ -141,7 +142,9 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     WebSocket server (`publish_host`, 127.0.0.1 by default; `on_publish_url(url, app_url)`), and
     `tracks_out` ("-" for stdout, a path, or a stream) writes the tracks as JSON lines as they come. Library callers get neither record by default (the
     CLI turns both on). The svm method also writes its learned classifier to
-    OUTDIR/svm_model.npz (`svm_model` starts from a saved one).
+    OUTDIR/svm_model.npz (`svm_model` starts from a saved one). `on_frame(index)` is called
+    after each frame's outputs are written (`rrtrack batch` counts progress with it);
+    `input_sha256`, when the caller has hashed the input already, spares a stages archive the hash.
 
     A live source (`udp://`, `ouster://`) runs until Ctrl-C, SIGTERM, `duration_s` or the end
     of `frames`; summary.json then also holds `live`: scans dropped at the input, packets lost,
@@ -174,7 +177,8 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     live = bool(getattr(reader, "live", False))
     info = reader.info()  # a live source binds its port here: a port in use fails before anything is written
     # A stages archive names its input by content: hashed before anything is written.
-    source = Source.of(input_path, format=info.format, topic=topic, chosen_topic=info.topic, sensor=sensor) \
+    source = Source.of(input_path, format=info.format, topic=topic, chosen_topic=info.topic, sensor=sensor,
+                       sha256=input_sha256) \
         if kind == "stages" else None
     start, stop = frame_range(frames)
     out_dir.mkdir(parents=True, exist_ok=True)

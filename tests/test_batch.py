@@ -218,3 +218,18 @@ def test_ctrl_c_keeps_finished_outputs_and_leaves_no_worker(longer: Path, tmp_pa
     assert _batch(str(longer), "-o", str(out), "--workers", "1", "--archive", "none") == 0
     rows = _rows(out)
     assert sorted(n for n, r in rows.items() if r["status"] == "skipped") == finished
+
+
+def test_default_batch_archive_is_stages_and_replays(good: dict[str, Path], tmp_path: Path) -> None:
+    """The batch's default record: a stages archive naming its input by hash; replay joins the two."""
+    out = tmp_path / "out"
+    assert _batch(str(good["a"]), "-o", str(out), "--workers", "1") == 0
+    marker = json.loads((out / "a" / "batch.json").read_text())
+    summary = json.loads((out / "a" / "summary.json").read_text())
+    assert summary["archive"]["kind"] == "stages" and summary["archive"]["bytes_per_frame"] < 50_000
+    from rrtrack.archive.source import content_hash
+
+    assert marker["identity"]["input_hash"] == content_hash(good["a"])
+    assert main(["replay", str(out / "a" / "run.mcap"), "--save", str(tmp_path / "r.rrd"), "--quiet"]) == 0
+    assert (tmp_path / "r.rrd").stat().st_size > 0
+    assert not (out / "a" / "run.rrd").exists()  # --rrd adds it

@@ -79,13 +79,13 @@ class Source:
 
     @classmethod
     def of(cls, path: str | Path, *, format: str, topic: str | None = None, chosen_topic: str | None = None,
-           sensor: str | None = None) -> Source:
-        """The source of a run over `path` (hashes its content now).
+           sensor: str | None = None, sha256: str | None = None) -> Source:
+        """The source of a run over `path` (hashes its content now, unless its `sha256` is given).
 
         Raises:
             InputNotFoundError: no such file or folder (a live source has no content to name).
         """
-        return cls(path=str(path), abspath=str(Path(path).resolve()), sha256=content_hash(path), format=format,
+        return cls(path=str(path), abspath=str(Path(path).resolve()), sha256=sha256 or content_hash(path), format=format,
                    topic=topic or "", chosen_topic=chosen_topic or "", sensor=sensor or "")
 
     def metadata(self) -> dict[str, str]:

@@ -138,7 +138,7 @@ def run_recording(spec: JobSpec) -> dict[str, Any]:
         work = partial_dir(spec)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", InputWarning)
-            run_into(spec, work)
+            run_into(spec, work, input_sha256=ident["input_hash"])
         complete(spec, ident, work)
         work = None
         done = row(spec, "done", run_dir=spec.final_dir)
@@ -159,7 +159,7 @@ def run_recording(spec: JobSpec) -> dict[str, Any]:
             shutil.rmtree(work, ignore_errors=True)
 
 
-def run_into(spec: JobSpec, work: Path) -> dict[str, Any]:
+def run_into(spec: JobSpec, work: Path, *, input_sha256: str | None = None) -> dict[str, Any]:
     """`rrtrack run` of the whole recording into `work`, as the CLI runs it (same tracks.csv bytes)."""
     from rrtrack.io import open_source
     from rrtrack.runner import run
@@ -179,7 +179,8 @@ def run_into(spec: JobSpec, work: Path) -> dict[str, Any]:
     # have children: it decodes in the run's own process instead.
     prefetch = 0 if multiprocessing.current_process().daemon else 4
     summary = run(spec.input, work, fmt=spec.fmt, topic=spec.topic, config_path=spec.config_path, method=spec.method,
-                  archive=archive, rrd=spec.rrd, sensor=spec.sensor, quiet=True, on_frame=on_frame, prefetch_depth=prefetch)
+                  archive=archive, rrd=spec.rrd, sensor=spec.sensor, quiet=True, on_frame=on_frame, prefetch_depth=prefetch,
+                  input_sha256=input_sha256)
     progress("frames", name=spec.name, frames=counted["n"])
     return summary
 
