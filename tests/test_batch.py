@@ -233,3 +233,17 @@ def test_default_batch_archive_is_stages_and_replays(good: dict[str, Path], tmp_
     assert main(["replay", str(out / "a" / "run.mcap"), "--save", str(tmp_path / "r.rrd"), "--quiet"]) == 0
     assert (tmp_path / "r.rrd").stat().st_size > 0
     assert not (out / "a" / "run.rrd").exists()  # --rrd adds it
+
+
+def test_kill_9_of_the_batch_leaves_no_worker_and_no_finished_looking_output(longer: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = _start_batch(longer, out, "--workers", "2")
+    _wait_for(lambda: any((out / ".partial").glob("*/tracks.csv")) if (out / ".partial").exists() else False, 90, proc)
+    family = [p.pid for p in _descendants(proc.pid)]
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    assert processes_gone(family, timeout_s=30)
+    # What was under way stays under .partial, never in a recording's folder: a rerun redoes it.
+    assert all((d / "batch.json").is_file() for d in out.iterdir() if d.is_dir() and d.name != ".partial")
+    assert _batch(str(longer), "-o", str(out), "--workers", "2", "--archive", "none") == 0
+    assert [r["status"] for r in _rows(out).values()].count("done") >= 2 and not (out / ".partial").exists()
