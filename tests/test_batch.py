@@ -247,3 +247,26 @@ def test_kill_9_of_the_batch_leaves_no_worker_and_no_finished_looking_output(lon
     assert all((d / "batch.json").is_file() for d in out.iterdir() if d.is_dir() and d.name != ".partial")
     assert _batch(str(longer), "-o", str(out), "--workers", "2", "--archive", "none") == 0
     assert [r["status"] for r in _rows(out).values()].count("done") >= 2 and not (out / ".partial").exists()
+
+
+def test_split_recording_is_joined_into_one_run_and_resumes(tmp_path: Path) -> None:
+    """--split-s: segments on two workers, one tracks.csv with the ids carried over, a summary of the whole."""
+    rec = _sim(tmp_path / "in" / "long.mcap", "case6", 0, 24.0)
+    out = tmp_path / "out"
+    assert _batch(str(rec), "-o", str(out), "--workers", "2", "--archive", "none", "--split-s", "8", "--warmup-s", "5") == 0
+    summary = json.loads((out / "long" / "summary.json").read_text())
+    assert summary["frames"] == 240 and [s["start"] for s in summary["split"]["segments"]] == [0, 80, 160]
+    assert [s["warm_start"] for s in summary["split"]["segments"]] == [0, 30, 110]
+    join = summary["split"]["join"]
+    assert join["segments"] == 3 and join["matched"] >= 2  # the two walkers keep their ids across the cuts
+    with open(out / "long" / "tracks.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    frames = [int(r["frame"]) for r in rows]
+    assert frames == sorted(frames) and max(frames) == 239 and len(set(r["track_id"] for r in rows)) <= 3
+    assert sorted(p.name for p in (out / "long").iterdir()) == ["batch.json", "config.toml", "summary.json", "tracks.csv"]
+    assert main(["eval", str(out / "long"), "--gt", str(rec.with_suffix(".gt.csv")), "--gate", "0.5"]) == 0
+    assert _batch(str(rec), "-o", str(out), "--workers", "2", "--archive", "none", "--split-s", "8", "--warmup-s", "5") == 0
+    assert _rows(out)["long"]["status"] == "skipped"
+    # Another cut is another output.
+    assert _batch(str(rec), "-o", str(out), "--workers", "2", "--archive", "none", "--split-s", "12", "--warmup-s", "5") == 0
+    assert _rows(out)["long"]["status"] == "done"

@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import shutil
+import statistics
 import sys
 import time
 import uuid
@@ -144,7 +145,7 @@ def _run_all(client: Any, specs: list[JobSpec], bars: _Bars) -> list[dict[str, A
                 segment = split.Segment(**seg)
                 seg_dir = str(Path(result["work"]) / "segments" / f"{segment.index:03d}")
                 length = (segment.stop if segment.stop is not None else result["frames"]) - segment.start
-                submit("segment", spec, split.run_segment, Path(spec.input), Path(seg_dir), segment,
+                submit("segment", spec, run_segment, Path(spec.input), Path(seg_dir), segment,
                        kwargs={"method": spec.method, "config_path": Path(spec.config_path) if spec.config_path else None,
                                "topic": spec.topic, "fmt": spec.fmt},
                        ctx={"index": segment.index, "frames": length})
@@ -201,6 +202,16 @@ def prepare_split(spec: JobSpec) -> dict[str, Any]:
             "segments": [asdict(s) for s in segments], "work": str(work)}
 
 
+def run_segment(input_path: Path, seg_dir: Path, segment: Any, **kwargs: Any) -> Path:
+    """Task: one segment (`split.run_segment`), decoding in a child process unless the worker is daemonic."""
+    import multiprocessing
+
+    from rrtrack.batch import split
+
+    prefetch = 0 if multiprocessing.current_process().daemon else 4
+    return split.run_segment(input_path, seg_dir, segment, prefetch_depth=prefetch, **kwargs)
+
+
 def finish_split(spec: JobSpec, plan: dict[str, Any], csvs: list[str]) -> dict[str, Any]:
     """Task: join the segments' tracks, write the recording's summary, move the folder in place."""
     from rrtrack.batch import split
@@ -237,9 +248,29 @@ def _split_summary(spec: JobSpec, plan: dict[str, Any], summaries: list[dict[str
             "config": str(spec.final_dir / "config.toml"), "frames": frames, "duration_s": plan["duration_s"],
             "wall_s": round(wall, 3), "hz": round(frames / wall, 2) if wall > 0 else None, "tracks_total": len(ids),
             "floor_from_sensor": summaries[-1].get("floor_from_sensor"),
+            "pipeline_ms": _combined_ms([s.get("pipeline_ms") or {} for s in summaries], [s.get("frames", 0) for s in summaries]),
+            "stages": {name: _combined_ms([(s.get("stages") or {}).get(name) or {} for s in summaries],
+                                          [s.get("frames", 0) for s in summaries], prefix="ms_")
+                       for name in (first.get("stages") or {})},
             "split": {"split_s": spec.split_s, "warmup_s": plan["warmup_s"], "segments": plan["segments"], "join": stats,
                       "segment_wall_s": [s.get("wall_s") for s in summaries]},
             "warnings": sorted({w for s in summaries for w in s.get("warnings", [])})}
+
+
+def _combined_ms(parts: list[dict[str, Any]], frames: list[int], *, prefix: str = "") -> dict[str, Any]:
+    """Per-frame times of segments as one: the mean weighted by frames (warm-up frames included),
+    the median of the segments' medians, the largest p99."""
+    def values(key: str) -> list[tuple[float, int]]:
+        return [(float(p[prefix + key]), n) for p, n in zip(parts, frames) if p.get(prefix + key) is not None]
+
+    out: dict[str, Any] = {}
+    if mean := values("mean"):
+        out[prefix + "mean"] = round(sum(v * n for v, n in mean) / max(1, sum(n for _, n in mean)), 4)
+    if median := values("median"):
+        out[prefix + "median"] = round(float(statistics.median(v for v, _ in median)), 4)
+    if p99 := values("p99"):
+        out[prefix + "p99"] = max(v for v, _ in p99)
+    return out
 
 
 # ------------------------------------------------------------------------------------ progress
