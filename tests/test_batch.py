@@ -67,6 +67,9 @@ def test_inputs_folders_globs_lists_and_unique_names(tmp_path: Path) -> None:
     # The same file named twice (a glob and a path) is one recording.
     assert len(find_recordings([str(tmp_path / "mon" / "*.mcap"), str(tmp_path / "mon" / "sensor.mcap")])) == 1
     assert unique_names([Path("/a/b/s.mcap"), Path("/c/b/s.mcap")]) == ["a_b_s", "c_b_s"]
+    # A link is listed under its own name, and a file named through a link and directly is one recording.
+    (tmp_path / "today.mcap").symlink_to(tmp_path / "mon" / "sensor.mcap")
+    assert [r.name for r in find_recordings([str(tmp_path / "today.mcap"), str(tmp_path / "mon" / "sensor.mcap")])] == ["today"]
 
 
 def test_inputs_that_name_nothing_fail_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -182,9 +185,9 @@ def test_a_worker_killed_mid_batch_its_recording_runs_again_elsewhere(longer: Pa
     # The local cluster's nannies live in the batch process; each spawns its worker process.
     workers = [p for p in psutil.Process(proc.pid).children() if "spawn_main" in " ".join(p.cmdline())]
     assert len(workers) == 2, [p.cmdline() for p in family]
-    busy: list[psutil.Process] = []
-    _wait_for(lambda: bool(busy.extend(w for w in workers if w.children()) or busy), 30, proc)
-    victim = busy[0]  # a worker in the middle of a recording (its decoder runs in its child process)
+    # Both workers are in the middle of a recording once two partial folders hold a tracks.csv.
+    _wait_for(lambda: len(list((out / ".partial").glob("*/tracks.csv"))) >= 2, 60, proc)
+    victim = workers[0]
     victim.send_signal(signal.SIGKILL)
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err.decode()[-2000:]

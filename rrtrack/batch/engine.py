@@ -82,12 +82,8 @@ def _connect(workers: int | None, scheduler: str | None) -> tuple[Any, Any]:
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise ConfigError("--workers", f"{n} is not a number of workers (1 or more)")
-    import dask
-
-    # Not daemonic: a run decodes its input in a child process (`rrtrack.io.prefetch`), as `rrtrack run` does.
-    with dask.config.set({"distributed.worker.daemon": False}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
@@ -203,13 +199,10 @@ def prepare_split(spec: JobSpec) -> dict[str, Any]:
 
 
 def run_segment(input_path: Path, seg_dir: Path, segment: Any, **kwargs: Any) -> Path:
-    """Task: one segment (`split.run_segment`), decoding in a child process unless the worker is daemonic."""
-    import multiprocessing
-
+    """Task: one segment (`split.run_segment`), decoded in the worker's process (as `job.run_into`)."""
     from rrtrack.batch import split
 
-    prefetch = 0 if multiprocessing.current_process().daemon else 4
-    return split.run_segment(input_path, seg_dir, segment, prefetch_depth=prefetch, **kwargs)
+    return split.run_segment(input_path, seg_dir, segment, prefetch_depth=0, **kwargs)
 
 
 def finish_split(spec: JobSpec, plan: dict[str, Any], csvs: list[str]) -> dict[str, Any]:

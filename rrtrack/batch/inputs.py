@@ -46,7 +46,11 @@ def find_recordings(inputs: list[str | Path]) -> list[Recording]:
     paths: list[Path] = []
     for item in inputs:
         paths.extend(_expand(str(item), base=Path.cwd()))
-    unique = list(dict.fromkeys(p.resolve() for p in paths))
+    # Once each (a file named twice, or through a link), under the name it was given (a link's own).
+    first: dict[Path, Path] = {}
+    for p in paths:
+        first.setdefault(p.resolve(), Path(os.path.abspath(p)))
+    unique = list(first.values())
     return [Recording(p, n) for p, n in zip(unique, unique_names(unique))]
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
 import os
 import shutil
 import time
@@ -175,9 +174,10 @@ def run_into(spec: JobSpec, work: Path, *, input_sha256: str | None = None) -> d
             counted["n"], counted["t"] = 0, time.monotonic()
 
     archive = {"none": False, "full": "full", "stages": "stages"}[spec.archive]
-    # A daemonic worker (a cluster started without `distributed.worker.daemon: false`) may not
-    # have children: it decodes in the run's own process instead.
-    prefetch = 0 if multiprocessing.current_process().daemon else 4
+    # Decoded in the worker's own process: the workers fill the cores already (a decoding child
+    # each measured slower: 8 recordings on 2 workers 18.7 s against 17.2 s), and a daemonic
+    # worker (a cluster started without `distributed.worker.daemon: false`) may not have one.
+    prefetch = 0
     summary = run(spec.input, work, fmt=spec.fmt, topic=spec.topic, config_path=spec.config_path, method=spec.method,
                   archive=archive, rrd=spec.rrd, sensor=spec.sensor, quiet=True, on_frame=on_frame, prefetch_depth=prefetch,
                   input_sha256=input_sha256)
