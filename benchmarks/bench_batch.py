@@ -61,18 +61,19 @@ def main(argv: list[str] | None = None) -> int:
         inputs.mkdir(parents=True, exist_ok=True)
         recs = [_make(inputs / f"r{k}.mcap", CASES[k % len(CASES)], k, args.duration) for k in range(args.recordings)]
         serial, batch = [], []
-        for rep in range(args.repeat):
+        for rep in range(args.repeat if recs else 0):
             t = 0.0
             for r in recs:
                 t += _rrtrack("run", str(r), "-o", str(work / "serial" / r.stem), "--no-archive", "--no-rrd", "--quiet")
             serial.append(t)
             batch.append(_rrtrack("batch", str(inputs), "-o", str(work / "batch"), "--workers", "2", "--archive", "none",
                                   "--quiet", "--force"))
-        same = all((work / "serial" / r.stem / "tracks.csv").read_bytes() == (work / "batch" / r.stem / "tracks.csv").read_bytes()
-                   for r in recs)
-        s, b = statistics.median(serial), statistics.median(batch)
-        print(f"{args.recordings} recordings x {args.duration:g} s (OS1-32): serial rrtrack run {s:.1f} s, "
-              f"rrtrack batch --workers 2 {b:.1f} s: speed-up {s / b:.2f}x; tracks.csv identical: {same}")
+        if recs:
+            same = all((work / "serial" / r.stem / "tracks.csv").read_bytes()
+                       == (work / "batch" / r.stem / "tracks.csv").read_bytes() for r in recs)
+            s, b = statistics.median(serial), statistics.median(batch)
+            print(f"{args.recordings} recordings x {args.duration:g} s (OS1-32): serial rrtrack run {s:.1f} s, "
+                  f"rrtrack batch --workers 2 {b:.1f} s: speed-up {s / b:.2f}x; tracks.csv identical: {same}")
         if args.long > 0:
             long = _make(work / "long" / "long.mcap", "case4", 0, args.long)
             truth = long.with_suffix(".gt.csv")
