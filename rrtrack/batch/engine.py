@@ -28,8 +28,21 @@ from pathlib import Path
 from typing import Any
 
 from rrtrack.batch.inputs import Recording
-from rrtrack.batch.job import PARTIAL, JobSpec, complete, finished, identity, one_line, partial_dir, progress, row, run_recording
-from rrtrack.errors import ConfigError, MissingDependencyError, RrtrackError
+from rrtrack.batch.job import (
+    PARTIAL,
+    JobSpec,
+    complete,
+    failed,
+    failure_reason,
+    finished,
+    identity,
+    one_line,
+    partial_dir,
+    progress,
+    row,
+    run_recording,
+)
+from rrtrack.errors import ConfigError, MissingDependencyError
 
 
 def run_batch(recordings: list[Recording], outdir: Path, *, template: JobSpec, workers: int | None = None,
@@ -126,7 +139,7 @@ def _run_all(client: Any, specs: list[JobSpec], bars: _Bars) -> list[dict[str, A
                     continue
                 state["failed"] = True  # its other segments' results are dropped as they come
                 shutil.rmtree(state["plan"]["work"], ignore_errors=True)
-            rows[spec.name] = row(spec, "failed", reason=_task_failure(exc))
+            rows[spec.name] = row(spec, "failed", reason=failure_reason(exc, outdir=spec.outdir))
             bars.recording_done()
             continue
         if step == "whole" or (step == "prepare" and "status" in result):
@@ -163,15 +176,6 @@ def _run_all(client: Any, specs: list[JobSpec], bars: _Bars) -> list[dict[str, A
     return [rows[s.name] for s in specs]
 
 
-def _task_failure(exc: BaseException) -> str:
-    name = type(exc).__name__
-    if name == "KilledWorker":
-        return "the workers running it died repeatedly (out of memory or killed); see the worker logs"
-    if isinstance(exc, RrtrackError):
-        return str(exc)
-    return f"internal error: {name}: {one_line(str(exc))}"
-
-
 # ----------------------------------------------------------------------------- split recordings
 
 
@@ -187,12 +191,8 @@ def prepare_split(spec: JobSpec) -> dict[str, Any]:
         frames, duration_s = split.recording_extent(Path(spec.input), topic=spec.topic, fmt=spec.fmt)
         warmup = spec.warmup_s if spec.warmup_s is not None else split.DEFAULT_WARMUP_S
         segments = split.plan_segments(frames, duration_s, float(spec.split_s or 0), warmup)
-    except RrtrackError as exc:
-        progress("failed", name=spec.name)
-        return row(spec, "failed", reason=str(exc))
-    except Exception as exc:
-        progress("failed", name=spec.name)
-        return row(spec, "failed", reason=f"internal error: {type(exc).__name__}: {exc}")
+    except Exception as exc:  # as `job.run_recording`: a row, never the end of the batch
+        return failed(spec, exc)
     work = partial_dir(spec)
     return {"identity": ident, "frames": frames, "duration_s": duration_s, "warmup_s": warmup,
             "segments": [asdict(s) for s in segments], "work": str(work)}
@@ -221,10 +221,9 @@ def finish_split(spec: JobSpec, plan: dict[str, Any], csvs: list[str]) -> dict[s
         shutil.rmtree(work / "segments", ignore_errors=True)
         complete(spec, plan["identity"], work)
         return row(spec, "done", run_dir=spec.final_dir)
-    except (RrtrackError, OSError) as exc:
+    except Exception as exc:
         shutil.rmtree(work, ignore_errors=True)
-        progress("failed", name=spec.name)
-        return row(spec, "failed", reason=str(exc))
+        return failed(spec, exc)
 
 
 def _split_summary(spec: JobSpec, plan: dict[str, Any], summaries: list[dict[str, Any]], stats: dict[str, Any],

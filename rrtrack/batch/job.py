@@ -28,8 +28,6 @@ from rrtrack.errors import InputWarning, RrtrackError
 
 MARKER = "batch.json"
 PARTIAL = ".partial"
-#: The records a batch may write for each recording: "full" / "stages" (the archive kinds) or none.
-ARCHIVE_KINDS = ("full", "stages", "none")
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,7 +39,7 @@ class JobSpec:
     outdir: str
     method: str = "voting"
     config_path: str | None = None
-    archive: str = "none"
+    archive: str = "none"  # "full" / "stages" (`rrtrack.archive.format.ARCHIVE_KINDS`) or "none"
     rrd: bool = False
     topic: str | None = None
     fmt: str | None = None
@@ -100,6 +98,24 @@ def run_warnings(run_dir: Path) -> list[str]:
     return [f"warning: {w}" for w in dict.fromkeys(map(str, warnings)) if not any(r in w for r in routine)]
 
 
+def failure_reason(exc: BaseException, *, outdir: str = "") -> str:
+    """The one line a failed row gives: rrtrack's own error as it reads, an OS error with its file,
+    anything else (a bug, a worker that died repeatedly) by its type."""
+    if isinstance(exc, RrtrackError):
+        return str(exc)
+    if isinstance(exc, OSError):  # the output side: disk full, permissions
+        return f"{exc.filename or outdir}: {exc.strerror or exc}"
+    if type(exc).__name__ == "KilledWorker":
+        return "the workers running it died repeatedly (out of memory or killed); see the worker logs"
+    return f"internal error: {type(exc).__name__}: {one_line(str(exc))}"
+
+
+def failed(spec: JobSpec, exc: BaseException) -> dict[str, Any]:
+    """The failed row of a task's exception (and the client told)."""
+    progress("failed", name=spec.name)
+    return row(spec, "failed", reason=failure_reason(exc, outdir=spec.outdir))
+
+
 def one_line(text: str) -> str:
     return " ".join(str(text).split())
 
@@ -144,15 +160,8 @@ def run_recording(spec: JobSpec) -> dict[str, Any]:
         trouble = [f"warning: {w.message}" for w in caught if issubclass(w.category, InputWarning)]
         done["reason"] = one_line("; ".join(dict.fromkeys(trouble + ([done["reason"]] if done["reason"] else []))))[:400]
         return done
-    except RrtrackError as exc:
-        progress("failed", name=spec.name)
-        return row(spec, "failed", reason=str(exc))
-    except OSError as exc:  # the output side: disk full, permissions
-        progress("failed", name=spec.name)
-        return row(spec, "failed", reason=f"{exc.filename or spec.outdir}: {exc.strerror or exc}")
-    except Exception as exc:  # a bug must not end the batch either; its type and message say where to look
-        progress("failed", name=spec.name)
-        return row(spec, "failed", reason=f"internal error: {type(exc).__name__}: {exc}")
+    except Exception as exc:  # a bad recording, the output side, or a bug: a row, never the end of the batch
+        return failed(spec, exc)
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)
@@ -173,7 +182,7 @@ def run_into(spec: JobSpec, work: Path, *, input_sha256: str | None = None) -> d
             progress("frames", name=spec.name, frames=counted["n"])
             counted["n"], counted["t"] = 0, time.monotonic()
 
-    archive = {"none": False, "full": "full", "stages": "stages"}[spec.archive]
+    archive = False if spec.archive == "none" else spec.archive  # run() checks the kind
     # Decoded in the worker's own process: the workers fill the cores already (a decoding child
     # each measured slower: 8 recordings on 2 workers 18.7 s against 17.2 s), and a daemonic
     # worker (a cluster started without `distributed.worker.daemon: false`) may not have one.

@@ -121,12 +121,18 @@ def is_live(path: str | Path) -> bool:
 
 def detect(path: str | Path) -> str | None:
     """The format name of the reader `open_source` would pick for `path`, or None (cheap: sniffing only)."""
-    _load_builtin_readers()
     path = Path(path)
     if not path.exists() or (path.is_dir() and not any(path.iterdir())):
         return None
+    cls = _sniff(path)
+    return None if cls is None else cls.format_name
+
+
+def _sniff(path: Path) -> type[Reader] | None:
+    """The first reader, in detection order, that recognises `path`."""
+    _load_builtin_readers()
     ordered = sorted(_READERS.values(), key=lambda c: (_SNIFF_ORDER + (c.format_name,)).index(c.format_name))
-    return next((cls.format_name for cls in ordered if cls.sniff(path)), None)
+    return next((cls for cls in ordered if cls.sniff(path)), None)
 
 
 def open_source(path: str | Path, *, format: str | None = None, topic: str | None = None,
@@ -178,10 +184,8 @@ def open_source(path: str | Path, *, format: str | None = None, topic: str | Non
         if format not in _READERS:
             raise UnknownFormatError(path, f"unknown --format {format!r}", "known: " + ", ".join(_READERS))
         return _make(_READERS[format], path, topic=topic, sensor=sensor)
-    ordered = sorted(_READERS.values(), key=lambda c: (_SNIFF_ORDER + (c.format_name,)).index(c.format_name))
-    for cls in ordered:
-        if cls.sniff(path):
-            return _make(cls, path, topic=topic, sensor=sensor)
+    if (cls := _sniff(path)) is not None:
+        return _make(cls, path, topic=topic, sensor=sensor)
     kind = "folder" if path.is_dir() else "file"
     raise UnknownFormatError(
         path,
