@@ -1,49 +1,53 @@
-"""Logging cost: `rrtrack run` with the .rrd and the MCAP archive on a 300-frame OS1-32 recording.
+"""What the records cost: the whole `rrtrack run` without them, with the archive, the `.rrd`, both.
 
-Targets (issue 5): end to end (decode + pipeline + tracks CSV + summary + Rerun .rrd + MCAP
-archive) >= 30 frames/s; the archive no larger than 1.5x the input recording. Also printed:
-each sink's own cost per frame (median, p99), the archive's bytes per frame and per second of
-each stage's output as published against the raw input cloud (voting paper Table 4), and the
-speed of reading the archive back (`rrtrack.replay.read_archive`).
+On the 300-frame OS1-32 benchmark recording (`rrtrack sim case4 --sensor os1-32 --duration 30`,
+two people walking; the same file as bench_pipeline.py), each configuration is one call of
+`rrtrack.run` (decode in its child process, the method, tracks.csv, summary.json, and the
+records asked for), timed from the call to its return -- the record writer's start and its
+last frame written included. Configurations are interleaved over `--repeats` rounds and the
+median of each is printed, with its ratio against "without records" measured in the same run.
+Also measured in the same rounds: "both" written in the run's own loop (`records_process=False`,
+how every run wrote them before the record writer), the baseline the writer is judged against.
 
-Baselines measured in the same run: the same loop without the two logging sinks (what logging
-adds), and the pipeline alone on frames already in memory. Compile time is excluded: a short
-warm-up run (numba compile or cache load) precedes all timing. Only the PASS/FAIL lines judge;
-the exit code is 0 either way.
+Target (issue 14): "both" >= 0.6x "without records". Also printed: the archive against the
+input's size (target <= 1.05x), each stage's bytes per frame as published (voting paper Table
+4, from summary.json), and the speed of reading the archive back (`rrtrack.replay.read_archive`).
+Compile time is excluded: a short warm-up run precedes all timing. Only the PASS/FAIL lines
+judge; the exit code is 0 either way.
 
     python benchmarks/bench_logging.py [--workdir DIR] [--repeats 3]
 
-The recording (`rrtrack sim case4 --sensor os1-32 --duration 30`, two people walking; the same
-file as bench_pipeline.py) is made in --workdir, or reused from there; without --workdir a
-temporary folder is used.
+The recording is made in --workdir, or reused from there; without --workdir a temporary folder
+is used.
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import sys
 import tempfile
 import time
-from contextlib import ExitStack
 from pathlib import Path
 
-import numpy as np
-
-from rrtrack import config as config_mod
-from rrtrack.io import open_source
-from rrtrack.io.prefetch import prefetch
-from rrtrack.methods import make_method
+import rrtrack
 from rrtrack.replay import read_archive
 from rrtrack.sim.cases import build_case
 from rrtrack.sim.record import write_recording
 from rrtrack.sim.sensors import sensor_by_name
-from rrtrack.sinks.archive import McapArchiveSink
-from rrtrack.sinks.summary import SummarySink
-from rrtrack.sinks.tracks_csv import TracksCsvSink
 
 CASE, SENSOR, DURATION_S = "case4", "os1-32", 30.0
-TARGET_FPS, TARGET_SIZE_RATIO = 30.0, 1.5
+TARGET_RATIO, TARGET_SIZE_RATIO = 0.6, 1.05
+
+# name -> rrtrack.run keyword arguments
+CONFIGS = {
+    "without records": {"archive": False, "rrd": False},
+    "archive": {"archive": "full", "rrd": False},
+    ".rrd": {"archive": False, "rrd": True},
+    "both": {"archive": "full", "rrd": True},
+    "both, in the run's loop": {"archive": "full", "rrd": True, "records_process": False},
+}
 
 
 def recording(workdir: Path) -> Path:
@@ -53,34 +57,50 @@ def recording(workdir: Path) -> Path:
     return path
 
 
-def run(path: Path, out: Path, *, logging: bool) -> dict[str, object]:
-    """One `rrtrack run`-shaped pass (prefetched decode, pipeline, CSV, summary[, .rrd, archive])."""
-    from rrtrack.sinks.rerun import RerunSink
+def timed_run(rec: Path, out: Path, options: dict[str, object]) -> tuple[float, dict[str, object]]:
+    shutil.rmtree(out, ignore_errors=True)
+    t0 = time.perf_counter()
+    summary = rrtrack.run(rec, out, quiet=True, **options)  # type: ignore[arg-type]
+    wall = time.perf_counter() - t0
+    return int(summary["frames"]) / wall, summary
 
-    reader = open_source(path)
-    topic = reader.info().topic or "/points"
-    pipeline = make_method("voting", config_mod.load())
-    out.mkdir(parents=True, exist_ok=True)
-    rerun_ms: list[float] = []
-    with ExitStack() as stack:
-        csv = stack.enter_context(TracksCsvSink(out / "tracks.csv"))
-        summary = stack.enter_context(SummarySink(out / "summary.json"))
-        rerun = stack.enter_context(RerunSink(out / "run.rrd", recording_id="bench")) if logging else None
-        archive = stack.enter_context(McapArchiveSink(out / "archive.mcap", input_topic=topic)) if logging else None
-        t0 = time.perf_counter()
-        frames = 0
-        for frame in prefetch(reader.frames(), depth=4):
-            result = pipeline.process(frame)
-            csv.write(result)
-            summary.write(result)
-            if rerun is not None and archive is not None:
-                t = time.perf_counter()
-                rerun.write(result)
-                rerun_ms.append((time.perf_counter() - t) * 1e3)
-                archive.write(result)
-            frames += 1
-    wall = time.perf_counter() - t0  # sinks closed: .rrd flushed, archive finished
-    return {"fps": frames / wall, "frames": frames, "archive": archive, "rerun_ms": rerun_ms, "out": out}
+
+def chunk_payloads(archive: Path) -> list[bytes]:
+    """The archive's chunks, uncompressed (one frame each)."""
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    with archive.open("rb") as f:
+        return [zstandard.ZstdDecompressor().decompress(r.data, max_output_size=r.uncompressed_size)
+                for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+
+
+def compression_table(chunks: list[bytes], repeats: int) -> None:
+    """ms per frame and size against level 3, for zstd levels and lz4, chunks of 1 and of 10 frames."""
+    import lz4.frame
+    import zstandard
+
+    raw = sum(len(c) for c in chunks)
+    tens = [b"".join(chunks[i:i + 10]) for i in range(0, len(chunks), 10)]
+    codecs = {f"zstd {level}": zstandard.ZstdCompressor(level=level).compress for level in (1, 2, 3, 5)}
+    codecs["zstd 3, new context each"] = zstandard.compress  # what the mcap writer does by itself
+    codecs["lz4"] = lz4.frame.compress
+    rows = {}
+    for name, compress in codecs.items():
+        for per, payloads in (("1", chunks), ("10", tens)):
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                size = sum(len(compress(c)) for c in payloads)
+                times.append((time.perf_counter() - t0) * 1e3 / len(chunks))
+            rows[name, per] = (statistics.median(times), size / raw)
+    ref = rows["zstd 3", "1"][1]
+    print(f"\narchive chunk compression ({len(chunks)} frames, {raw / len(chunks) / 1e6:.2f} MB a frame uncompressed; "
+          f"median of {repeats}):")
+    print(f"  {'codec':<26}{'frames/chunk':>13}{'ms/frame':>10}{'size x level 3':>16}")
+    for (name, per), (ms, ratio) in rows.items():
+        print(f"  {name:<26}{per:>13}{ms:>10.2f}{ratio / ref:>16.3f}")
 
 
 def main() -> int:
@@ -92,54 +112,47 @@ def main() -> int:
         work = args.workdir or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         rec = recording(work)
-        # Warm-up: numba compile / cache load, rerun and protobuf imports.
-        pipeline = make_method("voting", config_mod.load())
-        frames = list(open_source(rec).frames())
-        with McapArchiveSink(work / "warm.mcap") as sink:
-            for f in frames[:30]:
-                sink.write(pipeline.process(f))
-        t0 = time.perf_counter()
-        pipeline = make_method("voting", config_mod.load())
-        for f in frames:
-            pipeline.process(f)
-        alone_fps = len(frames) / (time.perf_counter() - t0)
-
-        plain = [run(rec, work / f"plain{i}", logging=False) for i in range(args.repeats)]
-        logged = [run(rec, work / f"logged{i}", logging=True) for i in range(args.repeats)]
-        best = logged[-1]
-        sink: McapArchiveSink = best["archive"]  # type: ignore[assignment]
-        out: Path = best["out"]  # type: ignore[assignment]
-        fps_plain = statistics.median(r["fps"] for r in plain)  # type: ignore[misc]
-        fps_logged = statistics.median(r["fps"] for r in logged)  # type: ignore[misc]
-        size_ratio = (out / "archive.mcap").stat().st_size / rec.stat().st_size
-        rerun_ms = np.asarray(best["rerun_ms"])
-        write_ms = np.asarray(sink.write_ms)
+        timed_run(rec, work / "warm", {"archive": "full", "rrd": True, "frames": "0:30"})  # numba cache, imports
+        fps: dict[str, list[float]] = {name: [] for name in CONFIGS}
+        last: dict[str, dict[str, object]] = {}
+        for _ in range(args.repeats):
+            for name, options in CONFIGS.items():
+                rate, last[name] = timed_run(rec, work / name.replace(" ", "_").replace(",", "").replace("'", ""), options)
+                fps[name].append(rate)
+        median = {name: statistics.median(values) for name, values in fps.items()}
+        base = median["without records"]
+        frames = last["both"]["frames"]
+        print(f"recording: {rec.name}, {frames} frames, {rec.stat().st_size / 1e6:.1f} MB; "
+              f"whole `rrtrack run`, median of {args.repeats} (interleaved)")
+        print(f"  {'configuration':<26}{'frames/s':>10}{'x without':>11}   runs")
+        for name in CONFIGS:
+            runs = " ".join(f"{v:.1f}" for v in fps[name])
+            print(f"  {name:<26}{median[name]:>10.1f}{median[name] / base:>11.2f}   {runs}")
+        both_dir = work / "both"
+        size_ratio = (both_dir / "run.mcap").stat().st_size / rec.stat().st_size
+        print(f"  .rrd {(both_dir / 'run.rrd').stat().st_size / 1e6:.1f} MB, archive "
+              f"{(both_dir / 'run.mcap').stat().st_size / 1e6:.1f} MB = {size_ratio:.3f}x the recording")
 
         t0 = time.perf_counter()
-        n_back = sum(1 for _ in read_archive(out / "archive.mcap"))
-        replay_fps = n_back / (time.perf_counter() - t0)
+        n_back = sum(1 for _ in read_archive(both_dir / "run.mcap"))
+        print(f"read_archive: {n_back / (time.perf_counter() - t0):.1f} frames/s")
 
-        print(f"recording: {rec.name}, {len(frames)} frames, {rec.stat().st_size / 1e6:.1f} MB")
-        print(f"pipeline alone (frames in memory):           {alone_fps:7.1f} frames/s")
-        print(f"run without .rrd / archive (median of {args.repeats}):  {fps_plain:7.1f} frames/s")
-        print(f"run with .rrd + archive (median of {args.repeats}):     {fps_logged:7.1f} frames/s")
-        print(f"  Rerun sink   ms/frame: median {np.median(rerun_ms):6.2f}  p99 {np.percentile(rerun_ms, 99):6.2f}")
-        print(f"  MCAP archive ms/frame: median {np.median(write_ms):6.2f}  p99 {np.percentile(write_ms, 99):6.2f}")
-        print(f"  .rrd {(out / 'run.rrd').stat().st_size / 1e6:.1f} MB, archive {(out / 'archive.mcap').stat().st_size / 1e6:.1f} MB "
-              f"= {size_ratio:.2f}x the recording")
-        print(f"read_archive: {replay_fps:.1f} frames/s")
-        stamps = [r.frame.stamp_ns for r in read_archive(out / "archive.mcap")]
-        rate_hz = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
-        raw = float(np.mean(sink.bytes_per_stage["input"]))
-        print(f"\nbytes per stage as published (serialized messages, mean over frames; {rate_hz:.1f} Hz):")
-        print(f"  {'stage':<12}{'bytes/frame':>14}{'kB/s':>12}{'of raw':>10}")
-        for name, values in sorted(sink.bytes_per_stage.items(), key=lambda kv: -float(np.mean(kv[1]))):
-            b = float(np.mean(values))
-            print(f"  {name:<12}{b:>14.0f}{b * rate_hz / 1e3:>12.1f}{b / raw:>10.4f}")
+        compression_table(chunk_payloads(both_dir / "run.mcap"), args.repeats)
+
+        bandwidth: dict[str, dict[str, float]] = last["both"]["bandwidth"]  # type: ignore[assignment]
+        print("\nbytes per stage as published (summary.json bandwidth, mean over frames):")
+        print(f"  {'stage':<12}{'bytes/frame':>14}{'kB/s':>12}{'of input':>10}")
+        for name, row in sorted(bandwidth.items(), key=lambda kv: -kv[1]["bytes_per_frame"]):
+            share = row["share_of_input"]
+            print(f"  {name:<12}{row['bytes_per_frame']:>14.0f}{row['bytes_per_s'] / 1e3:>12.1f}"
+                  f"{share if share is not None else float('nan'):>10.4f}")
         print()
-        print(f"{'PASS' if fps_logged >= TARGET_FPS else 'FAIL'}: run with .rrd + archive {fps_logged:.1f} frames/s "
-              f"(target >= {TARGET_FPS:g})")
-        print(f"{'PASS' if size_ratio <= TARGET_SIZE_RATIO else 'FAIL'}: archive {size_ratio:.2f}x the recording "
+        ratio = median["both"] / base
+        inline = median["both, in the run's loop"] / base
+        print(f"{'PASS' if ratio >= TARGET_RATIO else 'FAIL'}: both records {median['both']:.1f} frames/s = {ratio:.2f}x "
+              f"without ({base:.1f}) (target >= {TARGET_RATIO:g}x; in the run's loop: "
+              f"{inline:.2f}x)")
+        print(f"{'PASS' if size_ratio <= TARGET_SIZE_RATIO else 'FAIL'}: archive {size_ratio:.3f}x the recording "
               f"(target <= {TARGET_SIZE_RATIO:g})")
     return 0
 

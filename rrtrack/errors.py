@@ -62,5 +62,12 @@ class ConfigError(RrtrackError):
     """A configuration file or value is invalid."""
 
 
+class OutputError(RrtrackError):
+    """An output could not be made or written (no space, no permission, a folder that cannot be made).
+
+    `where` is the file or folder, `what` says what failed and at which frame, `why` the system's reason.
+    """
+
+
 class InputWarning(UserWarning):
     """Recoverable trouble with an input: the run goes on with what could be read."""

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from rrtrack import config as config_mod
-from rrtrack.errors import ConfigError
+from rrtrack.errors import ConfigError, OutputError
 from rrtrack.io import open_source
 from rrtrack.io.prefetch import prefetch, prefetch_process
 from rrtrack.io.registry import is_live
@@ -131,7 +131,7 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         svm_model: str | Path | None = None, on_web_url: Any = None, duration_s: float | None = None,
         sensor: str | None = None, meta: str | Path | None = None, publish_port: int | None = None, publish_host: str = "127.0.0.1",
         on_publish_url: Any = None, tracks_out: Any = None, on_frame: Any = None,
-        input_sha256: str | None = None) -> dict[str, Any]:
+        input_sha256: str | None = None, records_process: bool = True) -> dict[str, Any]:
     """The whole job; returns the summary dictionary (also written to OUTDIR/summary.json).
 
     Writes OUTDIR/tracks.csv, summary.json and config.toml; `archive` adds OUTDIR/run.mcap
@@ -146,6 +146,11 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     after each frame's outputs are written (`rrtrack batch` counts progress with it);
     `input_sha256`, when the caller has hashed the input already, spares a stages archive the hash.
 
+    The records (the archive, and the `.rrd` file unless a viewer is streamed to) are written by
+    a child process while the method goes on (`rrtrack.sinks.writer.RecordWriter`), with the
+    same content in the same order as in this loop (`records_process=False` writes them here, as
+    does a daemonic process, which may not start one: a Dask worker).
+
     A live source (`udp://`, `ouster://`) runs until Ctrl-C, SIGTERM, `duration_s` or the end
     of `frames`; summary.json then also holds `live`: scans dropped at the input, packets lost,
     junk packets, and the latency from a scan's last packet to its tracks written (median, p99).
@@ -157,6 +162,9 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     Raises:
         ConfigError: an unknown method, a bad frame range or configuration.
         RrtrackError: an input that cannot be read (see `rrtrack.errors`).
+        OutputError: an output that cannot be made or written (no space, no permission): the
+            run ends at that frame, what was written stays readable -- the archive and tracks.csv
+            up to the last whole frame, summary.json saying `stopped` and why.
         KeyboardInterrupt: the run was interrupted (after closing its outputs).
     """
     from rrtrack.archive.format import archive_kind
@@ -181,8 +189,8 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                        sha256=input_sha256) \
         if kind == "stages" else None
     start, stop = frame_range(frames)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.toml").write_text(config_mod.dumps(cfg))
+    _make_output_folder(out_dir)
+    _written(out_dir / "config.toml", lambda path: path.write_text(config_mod.dumps(cfg)))
     total = None if live else next((t.count for t in info.topics if t.name == info.topic), None)
     if total is not None:
         total = max(0, (min(total, stop) if stop is not None else total) - start)
@@ -192,17 +200,39 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
     with ExitStack() as stack:
         if callable(getattr(reader, "close", None)):  # a live source's socket and receiver thread
             stack.callback(reader.close)
-        summary = SummarySink(out_dir / "summary.json", meta=facts)
-        sinks: list[Sink] = [stack.enter_context(TracksCsvSink(out_dir / "tracks.csv")), stack.enter_context(summary)]
-        archive_sink = None
+        summary = _written(out_dir / "summary.json", lambda path: SummarySink(path, meta=facts))
+        stack.callback(summary.close)
+        csv_sink = stack.enter_context(_written(out_dir / "tracks.csv", TracksCsvSink))
+        sinks: list[Sink] = [_Named(csv_sink, csv_sink.path), summary]
+        # The records: factories, called where they are written (in the record writer's process).
+        records: list[tuple[Path, Any]] = []
         if kind is not None:
             from rrtrack.sinks.archive import McapArchiveSink
 
-            archive_sink = stack.enter_context(McapArchiveSink(out_dir / "run.mcap", input_topic=info.topic or "/points",
-                                                               recording_id=recording_id, keep_input=source is None,
-                                                               source=source))
-            sinks.append(archive_sink)
-        if rrd or viewer or web:
+            records.append((out_dir / "run.mcap", lambda: McapArchiveSink(
+                out_dir / "run.mcap", input_topic=info.topic or "/points", recording_id=recording_id,
+                keep_input=source is None, source=source)))
+        streamed = viewer or web  # a live viewer is streamed to from here (its address is needed at once)
+        if rrd and not streamed:
+            def rrd_sink() -> Any:  # Rerun imported where it writes: in the record writer's process
+                from rrtrack.sinks.rerun import RerunSink
+
+                return RerunSink(out_dir / "run.rrd", recording_id=recording_id)
+
+            records.append((out_dir / "run.rrd", rrd_sink))
+        writer = None
+        inline_records: list[Any] = []
+        # A daemonic process (a Dask worker's) may not have children: it writes its records itself,
+        # and a batch's parallelism is its workers anyway.
+        if records and records_process and not _daemonic():
+            from rrtrack.sinks.writer import RecordWriter
+
+            writer = stack.enter_context(RecordWriter(records, report=_records_report))
+        else:
+            for path, make in records:
+                inline_records.append(stack.enter_context(_written(path, lambda _path, make=make: make())))
+            sinks.extend(_Named(r, path) for r, (path, _) in zip(inline_records, records))
+        if streamed:
             from rrtrack.sinks.rerun import RerunSink
 
             rerun_sink = stack.enter_context(RerunSink(out_dir / "run.rrd" if rrd else None, spawn=viewer, serve_web=web,
@@ -225,9 +255,12 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         bar = _progress(total, quiet)
         stop_request = stack.enter_context(StopRequest(reader, duration_s=duration_s))
         received = getattr(reader, "received_ns", None) if live else None
+        if writer is not None:
+            sinks.insert(2, _Handover(writer, received))  # where the records were in the sinks' order
         latency_sink = next((s for s in sinks if callable(getattr(s, "write_latency", None))), None)
-        latency_ms: list[float] = []
+        latency_ms: dict[int, float] = {}
         floor_from_sensor = None  # the last frame's that had one, for summary.json (batch's floor-frame map)
+        failure: OutputError | None = None
         try:
             for result in track(reader, the_method, frames=(start, stop), prefetch_depth=prefetch_depth, sinks=sinks):
                 bar.update(1)
@@ -236,33 +269,119 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                 if on_frame is not None:  # rrtrack batch's progress
                     on_frame(result.frame.index)
                 if received is not None and (t := received.pop(result.frame.index, None)) is not None:
-                    latency_ms.append((time.monotonic_ns() - t) * 1e-6)  # last packet in -> every output written
-                    if latency_sink is not None:  # on the Rerun timeline too
-                        latency_sink.write_latency(result, latency_ms[-1])
+                    latency_ms[result.frame.index] = (time.monotonic_ns() - t) * 1e-6  # last packet in -> outputs written here
+                    if latency_sink is not None:  # on the Rerun timeline too (the record writer logs its own)
+                        latency_sink.write_latency(result, latency_ms[result.frame.index])
                 if stop_request.reason is not None:  # every sink has this frame: a clean place to end
                     break
+        except OutputError as exc:
+            failure = exc
         finally:
             bar.close()
-            if stop_request.reason is not None:
+            report = None
+            if writer is not None:
+                try:
+                    report = writer.close()  # every record written, closed, their figures back
+                except OutputError as exc:
+                    failure = failure or exc
+                for index, ms in writer.latency_ms.items():  # ... up to the records written there
+                    latency_ms[index] = max(ms, latency_ms.get(index, 0.0))
+            else:
+                for record in inline_records:
+                    _close_record(record, failure)
+                archive = next((r for r in inline_records if hasattr(r, "bytes_per_stage")), None)
+                report = _records_report([archive]) if archive is not None else None
+            if failure is not None:
+                summary.meta["stopped"] = f"write error after {summary.frames} frame(s): {failure}"
+            elif stop_request.reason is not None:
                 summary.meta["stopped"] = f"{stop_request.reason} after {summary.frames} frame(s)"
             if live:
-                summary.meta["live"] = live_summary(reader, latency_ms)
+                summary.meta["live"] = live_summary(reader, list(latency_ms.values()))
             summary.meta["floor_from_sensor"] = None if floor_from_sensor is None else \
                 [[float(v) for v in row] for row in floor_from_sensor]
-            if archive_sink is not None:  # bandwidth as published (voting paper Table 4)
-                summary.meta["bandwidth"] = bandwidth(archive_sink.bytes_per_stage, summary)
-                archive_sink.close()  # finished (idempotent): its size on disk, index and footer included
+            if kind is not None and report is not None and (out_dir / "run.mcap").exists():
+                summary.meta["bandwidth"] = bandwidth(report["bytes_per_stage"], summary)  # as published (voting paper Table 4)
                 size = (out_dir / "run.mcap").stat().st_size
                 summary.meta["archive"] = {"kind": kind, "bytes": size,
                                            "bytes_per_frame": round(size / summary.frames, 1) if summary.frames else None}
             if live_sink is not None:  # ... and measured on the wire, for the clients subscribed
                 summary.meta["bandwidth_wire"] = bandwidth(live_sink.bytes_per_stage, summary)
                 summary.meta["wire_bytes_per_topic"] = live_sink.mean_bytes_per_frame()
-            the_method.save(out_dir)
+            if failure is None:
+                the_method.save(out_dir)
             summary.meta.update(the_method.summary())
+    if failure is not None:
+        raise failure
     if stop_request.interrupted and not live:
         raise KeyboardInterrupt  # every output is closed and readable; the caller learns the run did not finish
     return summary.summary()
+
+
+class _Handover:
+    """The records' place in the sinks: each result handed to the record writer (with a live scan's arrival time)."""
+
+    def __init__(self, writer: Any, received: dict[int, int] | None) -> None:
+        self.writer, self.received = writer, received
+
+    def write(self, result: FrameResult) -> None:
+        arrived = self.received.get(result.frame.index) if self.received is not None else None
+        self.writer.write(result, arrived)
+
+
+class _Named:
+    """A sink whose write errors name its file and the frame (`OutputError`)."""
+
+    def __init__(self, sink: Any, path: Path) -> None:
+        self.sink, self.path = sink, path
+
+    def write(self, result: FrameResult) -> None:
+        try:
+            self.sink.write(result)
+        except OSError as exc:
+            stop = getattr(self.sink, "stop_at_last_frame", None)
+            if callable(stop):
+                stop()
+            raise OutputError(self.path, f"could not be written at frame {result.frame.index}",
+                              exc.strerror or str(exc)) from None
+
+
+def _daemonic() -> bool:
+    import multiprocessing as mp
+
+    return bool(mp.current_process().daemon)
+
+
+def _make_output_folder(out_dir: Path) -> None:
+    """`out_dir` made (with its parents); OutputError when it cannot be (a file in the way, no permission)."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(out_dir, "the output folder cannot be created", exc.strerror or str(exc)) from None
+    if not out_dir.is_dir():
+        raise OutputError(out_dir, "the output folder cannot be created", "a file of that name is in the way")
+
+
+def _written(path: Path, make: Any) -> Any:
+    """`make(path)`, an OSError from it told as one OutputError naming `path`."""
+    try:
+        return make(path)
+    except OSError as exc:
+        raise OutputError(path, "cannot be written", exc.strerror or str(exc)) from None
+
+
+def _close_record(record: Any, failure: OutputError | None) -> None:
+    """Close a record written in this process; after a failure, one that cannot be finished is left as it is."""
+    try:
+        record.close()
+    except (OSError, RuntimeError):
+        if failure is None:
+            raise
+
+
+def _records_report(records: Any) -> dict[str, Any]:
+    """What the run's summary needs from its records (computed where they were written)."""
+    archive = next((r for r in records if hasattr(r, "bytes_per_stage")), None)
+    return {"bytes_per_stage": {k: list(v) for k, v in archive.bytes_per_stage.items()} if archive is not None else {}}
 
 
 def warm_up(method: str, cfg: config_mod.Config, *, frames: int = 6) -> None:

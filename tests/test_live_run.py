@@ -188,7 +188,8 @@ def test_a_signal_ends_a_waiting_live_run_cleanly(how: str, scene: dict, live: o
 
 
 def test_kill_9_of_a_live_run_leaves_every_frame_written(scene: dict, live: object) -> None:
-    """kill -9 of a live run runs no cleanup: the archive still holds every frame it wrote (with a warning), no process left."""
+    """kill -9 of a live run runs no cleanup in it: its record writer finishes the archive with every frame handed over,
+    summary.json says the run never finished, no process is left."""
     run = live()
     run.wait_receiving()
     run.send(scene["pcap"], rate="2")
@@ -198,9 +199,8 @@ def test_kill_9_of_a_live_run_leaves_every_frame_written(scene: dict, live: obje
     os.kill(run.proc.pid, signal.SIGKILL)
     run.end(timeout_s=10)
     assert run.proc.returncode == -signal.SIGKILL
-    assert not (run.out / "summary.json").exists()
-    with pytest.warns(Warning, match="recovered"):
-        archived = [r.frame.index for r in read_archive(run.out / "run.mcap")]
+    assert json.loads((run.out / "summary.json").read_text())["running"] is True
+    archived = [r.frame.index for r in read_archive(run.out / "run.mcap")]  # whole: no damage warning
     assert set(written) <= set(archived) and len(archived) >= scene["frames"] - 2
     assert processes_gone(run.children + [run.proc.pid])
 

@@ -68,19 +68,30 @@ def test_a_signalled_file_run_closes_its_outputs(how: str, long_recording: Path,
     assert processes_gone(children)
 
 
-def test_kill_9_leaves_a_readable_archive_and_no_decoder(long_recording: Path, tmp_path: Path) -> None:
-    """kill -9 runs no cleanup: the decoder ends with its parent anyway, and the archive holds every frame written."""
+def test_kill_9_leaves_readable_records_and_nothing_behind(long_recording: Path, tmp_path: Path) -> None:
+    """kill -9 runs no cleanup in the run: its decoder and record writer end with it anyway (the writer first
+    finishes the records it was handed: the archive is whole, the .rrd verifies), summary.json says it did not
+    finish, and no shared-memory segment is left in /dev/shm."""
+    from rrtrack.sinks.rerun.sink import rerun_binary
+
+    shm = Path("/dev/shm")
+    before = set(shm.iterdir()) if shm.is_dir() else set()
     out = tmp_path / "out"
-    proc = _start(["run", str(long_recording), "-o", str(out), "--quiet", "--no-rrd"], tmp_path)
+    proc = _start(["run", str(long_recording), "-o", str(out), "--quiet"], tmp_path)
     _wait_for_frames(out, 20, proc, long_recording)
     children = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
-    assert children
+    assert len(children) >= 2, "the run decodes in one child process and writes its records in another"
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
-    assert processes_gone(children), "the forked decoder outlived kill -9 of its run"
-    with pytest.warns(Warning, match="recovered"):
-        frames = list(read_archive(out / "run.mcap"))
-    assert len(frames) >= 15  # about 20 written: the archive's size is only an estimate of its frames
+    assert processes_gone(children), "a child process outlived kill -9 of its run"
+    after = set(shm.iterdir()) if shm.is_dir() else set()
+    assert not {p.name for p in after - before if p.name.startswith(("psm_", "wnsm_"))}, "a /dev/shm segment was left"
+    frames = list(read_archive(out / "run.mcap"))  # finished by the writer: no damage warning
+    assert len(frames) >= 15 and [f.frame.index for f in frames] == list(range(len(frames)))
+    verify = subprocess.run([str(rerun_binary()), "rrd", "verify", str(out / "run.rrd")], capture_output=True, text=True,
+                            timeout=120)
+    assert verify.returncode == 0, verify.stderr[-2000:]
+    assert json.loads((out / "summary.json").read_text())["running"] is True
 
 
 def test_sigterm_to_replay_web_stops_its_server(tmp_path: Path) -> None:

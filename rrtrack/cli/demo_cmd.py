@@ -7,23 +7,31 @@ the voting method on it and scores the tracks against the recording's ground tru
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
-from rrtrack import demo
-from rrtrack.cli import info_cmd
-from rrtrack.cli.sim_cmd import progress_bar
-from rrtrack.io import open_source
-from rrtrack.sim.record import truth_csv_path
+
+def default_dir() -> Path:
+    """`rrtrack.demo.default_dir()` (`$XDG_CACHE_HOME/rrtrack/demo`, or `~/.cache/rrtrack/demo`), for the help
+    text without importing the simulator; `tests/test_startup.py` checks that the two agree."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "rrtrack" / "demo"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job on an embedded default (a simulated case-1 recording)")
-    p.add_argument("--out", metavar="DIR", help=f"folder for the demo files (default {demo.default_dir()})")
+    p.add_argument("--out", metavar="DIR", help=f"folder for the demo files (default {default_dir()})")
     p.add_argument("--force", action="store_true", help="make the recording again even if it exists")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    from rrtrack import demo
+    from rrtrack.cli import info_cmd
+    from rrtrack.cli.sim_cmd import progress_bar
+    from rrtrack.io import open_source
+    from rrtrack.sim.record import truth_csv_path
+
     out_dir = Path(args.out) if args.out else demo.default_dir()
     update, close = progress_bar("demo recording")
     try:

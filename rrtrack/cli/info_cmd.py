@@ -5,13 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import dataclass, field
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from rrtrack.cli.common import add_input_arguments
-from rrtrack.errors import TopicError
-from rrtrack.io import SourceInfo, formats, open_source
-from rrtrack.io.velodyne import PacketSource
+
+if TYPE_CHECKING:
+    from rrtrack.io import SourceInfo
 
 
 @dataclass(slots=True)
@@ -28,6 +27,8 @@ class FrameStats:
 
 
 def gather(reader: object) -> FrameStats:
+    from rrtrack.io.velodyne import PacketSource
+
     stats = FrameStats()
     for frame in reader.frames():  # type: ignore[attr-defined]
         stats.points.append(len(frame))
@@ -61,6 +62,8 @@ def describe(info: SourceInfo, stats: FrameStats | None, problem: str | None) ->
         out["problem"] = problem
         out["notes"] = [n for n in info.notes if n != problem]
     if stats is not None and stats.points:
+        import numpy as np
+
         pts = np.asarray(stats.points)
         stamps = np.asarray(stats.stamps_ns, dtype=np.int64)
         duration_s = float(stamps.max() - stamps.min()) * 1e-9
@@ -81,7 +84,9 @@ def describe(info: SourceInfo, stats: FrameStats | None, problem: str | None) ->
 
 
 def render(d: dict[str, object]) -> str:
-    lines = [f"input     {d['input']}", f"format    {d['format']} ({formats()[str(d['format'])]})"]
+    from rrtrack.io.registry import description
+
+    lines = [f"input     {d['input']}", f"format    {d['format']} ({description(str(d['format']))})"]
     topics = d["topics"]
     assert isinstance(topics, list)
     default_unit = {"pcd": "files", "arrays": "files", "ouster": "scans", "velodyne-pcap": "packets"}.get(str(d["format"]), "msgs")
@@ -118,6 +123,9 @@ def render(d: dict[str, object]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rrtrack.errors import TopicError
+    from rrtrack.io import open_source
+
     reader = open_source(args.input, format=args.format, topic=args.topic, sensor=args.sensor, meta=args.meta)
     info = reader.info()
     stats, problem = None, None

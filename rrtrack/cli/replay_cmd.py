@@ -12,18 +12,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-
-from tqdm import tqdm
+from typing import TYPE_CHECKING
 
 from rrtrack.cli.common import METHODS
 from rrtrack.errors import ConfigError, InputNotFoundError, RrtrackError
-from rrtrack.types import FrameResult
+
+if TYPE_CHECKING:
+    from rrtrack.types import FrameResult
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -82,6 +81,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.save and not args.web and _no_display():
         raise RrtrackError(path, "no display to open a viewer on", "use --web to serve it on 127.0.0.1, or --save OUT.rrd")
     if path.suffix.lower() == ".rrd":
+        import shutil
+        import subprocess
+
         if args.save:
             shutil.copyfile(path, args.save)
             print(f"wrote {args.save}")
@@ -91,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
             cmd[1:1] = ["--serve-web", "--bind", "127.0.0.1"]
             print("serving the web viewer on http://127.0.0.1:9090 (Ctrl-C to stop)", file=sys.stderr)
         return subprocess.call(cmd)
+
+    from tqdm import tqdm
 
     from rrtrack.replay import archive_metadata
     from rrtrack.sinks.rerun import RerunSink

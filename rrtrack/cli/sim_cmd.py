@@ -14,12 +14,13 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rrtrack.errors import ConfigError
-from rrtrack.sim.cases import CASES, build_case
-from rrtrack.sim.record import RecordingSummary, write_recording
-from rrtrack.sim.scene import Scenario
-from rrtrack.sim.sensors import SENSORS, sensor_by_name
+
+if TYPE_CHECKING:
+    from rrtrack.sim.record import RecordingSummary
+    from rrtrack.sim.scene import Scenario
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -69,6 +70,8 @@ def progress_bar(label: str) -> tuple[Callable[[int, int], None], Callable[[], N
 
 
 def _record(scenario: Scenario, out: Path) -> RecordingSummary:
+    from rrtrack.sim.record import write_recording
+
     if not out.parent.is_dir():
         raise ConfigError(out, "output folder does not exist")
     update, close = progress_bar(f"{scenario.case} {scenario.sensor.name}")
@@ -109,6 +112,9 @@ def _picture(scenario: Scenario, png: Path, time_s: float | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rrtrack.sim.cases import CASES, build_case
+    from rrtrack.sim.sensors import SENSORS, sensor_by_name
+
     if args.list:
         width = max(len(n) for n in CASES)
         for name, spec in CASES.items():

@@ -53,8 +53,6 @@ from mcap.records import (
 )
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 from mcap.summary import Summary
-from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
-from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from rrtrack.errors import CorruptInputError, EmptyInputError, InputWarning, RrtrackError, TopicError
 from rrtrack.io.pointcloud2 import FOXGLOVE_DATATYPES, CloudBuffer, PointField, cloud_from_ros, decode_cloud
@@ -929,6 +927,8 @@ class McapReader(Reader):
         assert schema is not None  # guaranteed by choose_topic: only cloud topics are chosen
         where = f"{self.path}:{channel.topic}"
         if schema.name in ROS_CLOUD_SCHEMAS and channel.message_encoding == "cdr":
+            from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
             ros2 = Ros2DecoderFactory().decoder_for(channel.message_encoding, schema)
             if ros2 is None:
                 raise CorruptInputError(where, f"cannot build a ROS 2 decoder for schema {schema.name}")
@@ -939,6 +939,8 @@ class McapReader(Reader):
             store = get_typestore(Stores.ROS1_NOETIC)
             return lambda m: cloud_from_ros(store.deserialize_ros1(m.data, "sensor_msgs/msg/PointCloud2"), where=where)
         if channel.message_encoding == "protobuf":
+            from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+
             proto = ProtobufDecoderFactory().decoder_for(channel.message_encoding, schema)
             if proto is None:
                 raise CorruptInputError(where, "foxglove.PointCloud channel has no protobuf schema")

@@ -11,11 +11,8 @@ from __future__ import annotations
 import os
 import queue
 import threading
-import time
 from collections.abc import Iterable, Iterator
 from typing import TypeVar
-
-import numpy as np
 
 T = TypeVar("T")
 _END = object()
@@ -55,50 +52,8 @@ def prefetch(items: Iterable[T], *, depth: int = 4) -> Iterator[T]:
         stop.set()
 
 
-_ARRAY_FIELDS = ("points_xyz", "intensity", "ring", "point_time_s", "row", "col")
-
-
-def _to_shared(frame):  # type: ignore[no-untyped-def]
-    """A Frame's arrays copied into one new shared-memory block; returns a small picklable header.
-
-    Pickling ~1 MB of arrays per frame through a pipe costs more than the decoding it overlaps;
-    a shared block costs one memcpy on each side.
-    """
-    from multiprocessing import resource_tracker, shared_memory
-
-    arrays = [(name, getattr(frame, name)) for name in _ARRAY_FIELDS if getattr(frame, name) is not None]
-    size = max(1, sum(a.nbytes for _, a in arrays))
-    shm = shared_memory.SharedMemory(create=True, size=size)
-    # The consumer unlinks the block; the producer's tracker must not "clean it up" at exit.
-    resource_tracker.unregister(shm._name, "shared_memory")  # noqa: SLF001
-    layout, offset = [], 0
-    for name, a in arrays:
-        np.ndarray(a.shape, a.dtype, buffer=shm.buf, offset=offset)[...] = a
-        layout.append((name, a.dtype.str, a.shape, offset))
-        offset += a.nbytes
-    header = ("frame", shm.name, layout, frame.stamp_ns, frame.frame_id, frame.index, frame.shape)
-    shm.close()
-    return header
-
-
-def _from_shared(header):  # type: ignore[no-untyped-def]
-    from multiprocessing import shared_memory
-
-    from rrtrack.types import Frame
-
-    _, name, layout, stamp_ns, frame_id, index, shape = header
-    shm = shared_memory.SharedMemory(name=name)
-    try:
-        fields = {n: np.ndarray(shp, np.dtype(dt), buffer=shm.buf, offset=off).copy() for n, dt, shp, off in layout}
-    finally:
-        shm.close()
-        shm.unlink()
-    return Frame(stamp_ns=stamp_ns, frame_id=frame_id, index=index, shape=shape, **fields)
-
-
-def _produce_into(make_items, q, stop, parent_pid: int | None = None) -> None:  # type: ignore[no-untyped-def]
-    from rrtrack.types import Frame
-
+def _produce_into(make_items, channel, stop, parent_pid: int | None = None) -> None:  # type: ignore[no-untyped-def]
+    channel.keep_sending_end()
     if parent_pid is not None:  # the forked decoder: it ends when the run does, even on kill -9
         import signal
 
@@ -113,41 +68,28 @@ def _produce_into(make_items, q, stop, parent_pid: int | None = None) -> None:  
         import warnings
 
         def forward(message, category, filename, lineno, file=None, line=None):  # type: ignore[no-untyped-def]
-            q.put(_Warning(category, str(message)))  # issued again in the consumer: its filters and handlers see it
+            channel.send(_Warning(category, str(message)))  # issued again in the consumer: its filters and handlers see it
 
         warnings.showwarning = forward
+    from rrtrack.ipc import ChannelClosed
+
     try:
-        for item in make_items():
-            if isinstance(item, Frame):
-                item = _to_shared(item)
-            while not stop.is_set():
-                try:
-                    q.put(item, timeout=0.1)
-                    break
-                except queue.Full:
-                    continue
-            if stop.is_set():
-                _unlink(item)  # never handed over (if it was, the consumer drains it)
-                return
-        q.put(_EndMarker())
-    except BaseException as exc:  # handed to the consumer, which re-raises it
-        q.put(exc)
-
-
-def _unlink(item) -> None:  # type: ignore[no-untyped-def]
-    from multiprocessing import shared_memory
-
-    if isinstance(item, tuple) and item and item[0] == "frame":
         try:
-            shm = shared_memory.SharedMemory(name=item[1])
-            shm.close()
-            shm.unlink()
-        except FileNotFoundError:
-            pass
+            for item in make_items():
+                channel.send(item, timeout_s=0.1, alive=lambda: not stop.is_set())
+                if stop.is_set():
+                    return
+            channel.send(_EndMarker(), timeout_s=0.1, alive=lambda: not stop.is_set())
+        except ChannelClosed:
+            return  # the consumer stopped early or is gone
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            channel.send(exc, timeout_s=0.1, alive=lambda: not stop.is_set())
+    except ChannelClosed:
+        return
 
 
 class _EndMarker:
-    """Picklable end-of-stream marker for the process queue."""
+    """Picklable end-of-stream marker."""
 
 
 class _Warning:
@@ -162,28 +104,35 @@ def prefetch_process(make_items, *, depth: int = 4) -> Iterator[T]:  # type: ign
 
     Decoding (MCAP parsing, CDR, zstd) is mostly Python and holds the GIL, so a thread barely
     overlaps it with the pipeline; a child process does. `make_items` is called in the child
-    (after fork, so it need not be picklable); the items travel pickled. Falls back to the thread
-    version where fork is unavailable.
+    (after fork, so it need not be picklable). Frames travel through `rrtrack.ipc.Channel`:
+    their arrays through anonymous shared memory mapped before the fork (one memcpy on each
+    side; nothing in /dev/shm to leak however either process ends), at most `depth` on their
+    way. Falls back to the thread version where fork is unavailable.
     """
     import multiprocessing as mp
+
+    from rrtrack.ipc import Channel, ChannelClosed
 
     try:
         ctx = mp.get_context("fork")
     except ValueError:
         yield from prefetch(make_items(), depth=depth)
         return
-    q = ctx.Queue(maxsize=depth)
+    channel = Channel(ctx, slots=max(1, depth), slot_bytes=64 << 20)
     stop = ctx.Event()
-    proc = ctx.Process(target=_produce_into, args=(make_items, q, stop, os.getpid()), name="rrtrack-decode", daemon=True)
+    proc = ctx.Process(target=_produce_into, args=(make_items, channel, stop, os.getpid()), name="rrtrack-decode", daemon=True)
     proc.start()
+    channel.keep_receiving_end()
     try:
         while True:
             try:
-                item = q.get(timeout=1.0)
-            except queue.Empty:
+                item = channel.recv(timeout_s=1.0)
+            except TimeoutError:
                 if not proc.is_alive():
                     raise RuntimeError("the decoding process died without a word") from None
                 continue
+            except ChannelClosed:
+                raise RuntimeError("the decoding process died without a word") from None
             if isinstance(item, _EndMarker):
                 return
             if isinstance(item, _Warning):
@@ -193,25 +142,11 @@ def prefetch_process(make_items, *, depth: int = 4) -> Iterator[T]:  # type: ign
                 continue
             if isinstance(item, BaseException):
                 raise item
-            if isinstance(item, tuple) and item and item[0] == "frame":
-                item = _from_shared(item)
             yield item
     finally:
         stop.set()
-        deadline = time.monotonic() + 5.0
-        while proc.is_alive() and time.monotonic() < deadline:  # drain so a blocked producer can finish
-            _drain_shared(q)
-            proc.join(timeout=0.05)
-        if proc.is_alive():  # stuck decoding: a frame's block may leak, but the run ends
+        channel.close()  # a producer waiting for a slot sees the channel closed
+        proc.join(timeout=5.0)
+        if proc.is_alive():  # stuck decoding: end it (it holds nothing that outlives it)
             proc.terminate()
-        _drain_shared(q)
-
-
-def _drain_shared(q) -> None:  # type: ignore[no-untyped-def]
-    """Unlink the blocks of frames still queued when the consumer stops early."""
-    while True:
-        try:
-            item = q.get_nowait()
-        except Exception:  # empty, or closed
-            return
-        _unlink(item)
+            proc.join(timeout=5.0)

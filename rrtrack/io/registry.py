@@ -7,6 +7,7 @@ Readers yield `Frame`s lazily so a long recording streams in bounded memory.
 
 from __future__ import annotations
 
+import importlib
 import itertools
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
@@ -91,6 +92,18 @@ _READERS: dict[str, type[Reader]] = {}
 # Velodyne packet readers look at content: an MCAP of VelodyneScan only, a pcap of Velodyne
 # data packets; other MCAPs and pcaps go on to the PointCloud2 and Ouster readers.
 _SNIFF_ORDER = ("velodyne-mcap", "mcap", "rosbag", "velodyne-pcap", "ouster", "pcd", "arrays")
+# The built-in readers and the module each registers in (@register, on import), in the order
+# messages list them. A reader's module is imported when its format is detected or asked for,
+# so that reading an MCAP imports neither rosbags nor velodyne-decoder.
+_BUILTIN_READERS = {
+    "velodyne-pcap": "rrtrack.io.velodyne",
+    "velodyne-mcap": "rrtrack.io.velodyne",
+    "arrays": "rrtrack.io.arrays",
+    "mcap": "rrtrack.io.mcap",
+    "ouster": "rrtrack.io.ouster",
+    "pcd": "rrtrack.io.pcd",
+    "rosbag": "rrtrack.io.rosbag",
+}
 
 
 def register(cls: type[Reader]) -> type[Reader]:
@@ -101,13 +114,38 @@ def register(cls: type[Reader]) -> type[Reader]:
 
 def formats() -> dict[str, str]:
     """Registered format names with their one-line descriptions."""
+    return {name: _READERS[name].description for name in _names()}
+
+
+def description(format_name: str) -> str:
+    """The one-line description of one registered format, `formats()[format_name]`, importing only its reader.
+
+    Raises:
+        KeyError: no reader of that name.
+    """
+    cls = _reader(format_name)
+    if cls is None:
+        raise KeyError(format_name)
+    return cls.description
+
+
+def _reader(name: str) -> type[Reader] | None:
+    """The reader registered as `name` (its module imported first if it is a built-in one), or None."""
+    if name not in _READERS and name in _BUILTIN_READERS:
+        importlib.import_module(_BUILTIN_READERS[name])
+    return _READERS.get(name)
+
+
+def _names() -> list[str]:
+    """Every registered format name: the built-in ones in listing order, then the others as registered."""
     _load_builtin_readers()
-    return {name: cls.description for name, cls in _READERS.items()}
+    return [*_BUILTIN_READERS, *(name for name in _READERS if name not in _BUILTIN_READERS)]
 
 
 def _load_builtin_readers() -> None:
     # Imported for their @register side effect; deferred so `rrtrack.io.registry` stays light.
-    from rrtrack.io import arrays, mcap, ouster, pcd, rosbag, velodyne  # noqa: F401
+    for module in dict.fromkeys(_BUILTIN_READERS.values()):
+        importlib.import_module(module)
 
 
 #: URL schemes of the live sources `open_source` knows.
@@ -129,10 +167,13 @@ def detect(path: str | Path) -> str | None:
 
 
 def _sniff(path: Path) -> type[Reader] | None:
-    """The first reader, in detection order, that recognises `path`."""
-    _load_builtin_readers()
-    ordered = sorted(_READERS.values(), key=lambda c: (_SNIFF_ORDER + (c.format_name,)).index(c.format_name))
-    return next((cls for cls in ordered if cls.sniff(path)), None)
+    """The first reader, in detection order, that recognises `path` (importing readers only as they are asked)."""
+    for name in _SNIFF_ORDER:
+        cls = _reader(name)
+        if cls is not None and cls.sniff(path):
+            return cls
+    others = [cls for name, cls in _READERS.items() if name not in _SNIFF_ORDER]
+    return next((cls for cls in others if cls.sniff(path)), None)
 
 
 def open_source(path: str | Path, *, format: str | None = None, topic: str | None = None,
@@ -172,7 +213,6 @@ def open_source(path: str | Path, *, format: str | None = None, topic: str | Non
         return OusterLiveSource(url, meta=meta, topic=topic)
     if meta is not None:
         raise ConfigError("--meta", f"only used by ouster:// sources, not {url}")
-    _load_builtin_readers()
     path = Path(path)
     if not path.exists():
         raise InputNotFoundError(path, "no such file or folder")
@@ -181,16 +221,16 @@ def open_source(path: str | Path, *, format: str | None = None, topic: str | Non
     if path.is_dir() and not any(path.iterdir()):
         raise EmptyInputError(path, "folder is empty")
     if format is not None:
-        if format not in _READERS:
-            raise UnknownFormatError(path, f"unknown --format {format!r}", "known: " + ", ".join(_READERS))
-        return _make(_READERS[format], path, topic=topic, sensor=sensor)
+        if (chosen := _reader(format)) is None:
+            raise UnknownFormatError(path, f"unknown --format {format!r}", "known: " + ", ".join(_names()))
+        return _make(chosen, path, topic=topic, sensor=sensor)
     if (cls := _sniff(path)) is not None:
         return _make(cls, path, topic=topic, sensor=sensor)
     kind = "folder" if path.is_dir() else "file"
     raise UnknownFormatError(
         path,
         f"no reader recognises this {kind}",
-        "known formats: " + ", ".join(_READERS) + "; use --format to choose one",
+        "known formats: " + ", ".join(_names()) + "; use --format to choose one",
     )
 
 

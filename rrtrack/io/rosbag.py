@@ -34,19 +34,21 @@ from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import Writer as Writer2
-from rosbags.typesys import Stores, get_typestore
 
 from rrtrack.errors import ConfigError, CorruptInputError, EmptyInputError, InputNotFoundError, InputWarning, TopicError
 from rrtrack.io import velodyne
 from rrtrack.io.pointcloud2 import ROS_DATATYPES, cloud_from_ros, decode_cloud, encode_cloud
 from rrtrack.io.registry import Reader, SourceInfo, TopicInfo, choose_topic, register
 from rrtrack.types import Frame
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
+
+# rosbags is imported where a bag is opened or written, not with this module (which the registry
+# imports to ask whether a path is a bag).
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 # rosbags normalises ROS 1 names to the ROS 2 form; the bare ROS 1 name is accepted as well.
@@ -102,7 +104,7 @@ _NON_CLOUD_NOTES: tuple[tuple[re.Pattern[str], str], ...] = (
 
 # ROS 2 bags without embedded definitions were recorded by Humble or older; their PointCloud2
 # layout is the same in every distribution, so Humble's types read them.
-_ROS2_DEFAULT_STORE = Stores.ROS2_HUMBLE
+_ROS2_DEFAULT_STORE = "ROS2_HUMBLE"  # the member of rosbags.typesys.Stores
 # ROS 2 bag format written here: the rosbags 0.9 reader accepts versions up to 8 only.
 _ROS2_BAG_VERSION = 8
 
@@ -110,7 +112,9 @@ _ROS2_BAG_VERSION = 8
 @functools.cache
 def _ros2_default_typestore() -> Any:
     """Humble's types plus velodyne_msgs, built once (AnyReader only reads its definitions)."""
-    return velodyne.register_velodyne_types(get_typestore(_ROS2_DEFAULT_STORE))
+    from rosbags.typesys import Stores, get_typestore
+
+    return velodyne.register_velodyne_types(get_typestore(Stores[_ROS2_DEFAULT_STORE]))
 
 
 def topic_note(msgtype: str) -> str:
@@ -173,6 +177,8 @@ class RosbagReader(Reader, velodyne.PacketSource):
             raise CorruptInputError(
                 self.path, "ROS 2 bag folder has no metadata.yaml", "rosbags needs it to open the bag"
             )
+        from rosbags.highlevel import AnyReader
+
         reader: AnyReader | None = None
         try:
             reader = AnyReader([bag], default_typestore=_ros2_default_typestore() if is_ros2 else None)
@@ -297,6 +303,8 @@ class RosbagReader(Reader, velodyne.PacketSource):
 
 def _supports_storage_plugin() -> bool:
     """Whether this rosbags' ROS 2 Writer takes `storage_plugin=` and `version=` (0.11 does, 0.9 not)."""
+    from rosbags.rosbag2 import Writer as Writer2
+
     return "storage_plugin" in inspect.signature(Writer2.__init__).parameters
 
 
@@ -328,13 +336,18 @@ class RosbagWriter:
             raise FileExistsError(f"{self.path}: exists already; bags are only written to a new path")
         self.ros_version = ros_version
         self.storage = storage
-        self.typestore = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else _ROS2_DEFAULT_STORE)
+        from rosbags.typesys import Stores, get_typestore
+
+        self.typestore = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else Stores[_ROS2_DEFAULT_STORE])
         self._backend: Any = None
         self._connections: dict[str, Any] = {}
         self._msgtypes: dict[str, str] = {}
         self._seq: dict[str, int] = {}
 
     def __enter__(self) -> RosbagWriter:
+        from rosbags.rosbag1 import Writer as Writer1
+        from rosbags.rosbag2 import Writer as Writer2
+
         if self.ros_version == 1:
             self._backend = Writer1(self.path)
         elif _supports_storage_plugin():

@@ -38,13 +38,12 @@ import statistics
 import struct
 import warnings
 from collections import Counter, deque
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import velodyne_decoder as vd
 
 from rrtrack.errors import (
     ConfigError,
@@ -58,11 +57,17 @@ from rrtrack.errors import (
 from rrtrack.io.registry import Reader, SourceInfo, TopicInfo, choose_topic, register
 from rrtrack.types import Frame
 
+if TYPE_CHECKING:
+    import velodyne_decoder as vd
+
+# velodyne-decoder (which imports numba and dpkt) is imported where packets are decoded, not with
+# this module: sniffing an MCAP or pcap, or reading an MCAP of PointCloud2, goes without it.
+
 #: UDP ports a Velodyne sends to by default: data (1206-byte packets) and position (512 bytes).
 DATA_PORT = 2368
 POSITION_PORT = 8308
-PACKET_BYTES = int(vd.PACKET_SIZE)  # 1206
-POSITION_PACKET_BYTES = int(vd.TELEMETRY_PACKET_SIZE)  # 512
+PACKET_BYTES = 1206  # velodyne_decoder.PACKET_SIZE
+POSITION_PACKET_BYTES = 512  # velodyne_decoder.TELEMETRY_PACKET_SIZE
 #: The ROS driver's default frame id.
 FRAME_ID = "velodyne"
 #: Message type names of a scan of packets (ROS 2 and ROS 1 spellings).
@@ -85,20 +90,45 @@ _PRODUCT_BYTE = 1205
 _FULL_TURN = 36000  # azimuth units per turn (0.01 deg)
 _OUSTER_PORTS = (7502, 7503)  # an Ouster's lidar and IMU ports: such a capture is the Ouster reader's
 
+
+
+class _Models(Mapping[str, "vd.Model"]):
+    """--sensor name -> `velodyne_decoder.Model`: names listed and tested without the decoder, which is
+    imported when a model is looked up."""
+
+    def __init__(self, members: dict[str, str]) -> None:
+        self._members = members  # name -> member of velodyne_decoder.Model
+
+    def __getitem__(self, name: str) -> vd.Model:
+        member = self._members[name]
+        import velodyne_decoder as vd
+
+        return getattr(vd.Model, member)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._members
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._members)
+
+    def __len__(self) -> int:
+        return len(self._members)
+
+
 #: --sensor names and the velodyne-decoder model each stands for.
-SENSORS: dict[str, vd.Model] = {
-    "vlp-16": vd.Model.VLP16,
-    "puck-lite": vd.Model.VLP16,
-    "puck-hi-res": vd.Model.PuckHiRes,
-    "vlp-32a": vd.Model.VLP32A,
-    "vlp-32b": vd.Model.VLP32B,
-    "vlp-32c": vd.Model.VLP32C,
-    "hdl-32e": vd.Model.HDL32E,
-    "hdl-64e-s1": vd.Model.HDL64E_S1,
-    "hdl-64e-s2": vd.Model.HDL64E_S2,
-    "hdl-64e-s3": vd.Model.HDL64E_S3,
-    "vls-128": vd.Model.VLS128,
-}
+SENSORS: Mapping[str, vd.Model] = _Models({
+    "vlp-16": "VLP16",
+    "puck-lite": "VLP16",
+    "puck-hi-res": "PuckHiRes",
+    "vlp-32a": "VLP32A",
+    "vlp-32b": "VLP32B",
+    "vlp-32c": "VLP32C",
+    "hdl-32e": "HDL32E",
+    "hdl-64e-s1": "HDL64E_S1",
+    "hdl-64e-s2": "HDL64E_S2",
+    "hdl-64e-s3": "HDL64E_S3",
+    "vls-128": "VLS128",
+})
 # Product id (factory byte 1205) of each model; the HDL-64E writes none.
 _PRODUCT_IDS: dict[int, str] = {0x21: "hdl-32e", 0x22: "vlp-16", 0x23: "vlp-32a/b", 0x24: "puck-hi-res", 0x28: "vlp-32c",
                                 0x31: "velarray", 0xA1: "vls-128"}
@@ -145,6 +175,8 @@ def decoder_config(sensor: str | None = None, *, calibration: str | Path | None 
     Raises:
         ConfigError: an unknown sensor name or a calibration file velodyne-decoder cannot read.
     """
+    import velodyne_decoder as vd
+
     config = vd.Config(timestamp_first_packet=False)
     if sensor is not None:
         config.model = sensor_model(sensor)
@@ -277,6 +309,8 @@ class ScanDecoder:
                  returns: Returns = "all") -> None:
         self.where = str(where)
         self.returns = returns
+        import velodyne_decoder as vd
+
         self._sensor = None if sensor is None else sensor.strip().lower().replace("_", "-")
         self._decoder = vd.ScanDecoder(decoder_config(self._sensor, calibration=calibration))
         self._product = _PRODUCT_OF_MODEL.get(self._sensor or "")
@@ -306,6 +340,8 @@ class ScanDecoder:
             raise ValueError("a scan needs at least one packet")
         if self.stats.packets == 0:
             self._check_model(packets[0][1])
+        import velodyne_decoder as vd
+
         vector = vd.PacketVector()
         for stamp_ns, payload in packets:
             mode = _RETURN_MODES.get(payload[_RETURN_MODE_BYTE])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -13,9 +14,17 @@ import numpy as np
 
 from rrtrack.types import FrameResult
 
+#: Bytes of disk taken for summary.json when the run starts, so that the summary can be written
+#: over them at the end even when a full disk is what ended the run (a summary is ~5-10 kB).
+RESERVED_BYTES = 64 * 1024
+
 
 class SummarySink:
     """Accumulates per-frame statistics and writes `summary.json` on close.
+
+    The file exists from the start: `{"running": true, ...the run's facts}` padded with spaces to
+    `RESERVED_BYTES`, so a killed run leaves a summary that says it did not finish, and the final
+    summary is written over space the file already holds (a full disk cannot take it away).
 
     Args:
         path: output file.
@@ -37,6 +46,13 @@ class SummarySink:
         self._warnings: list[str] = []
         self._wall0 = time.perf_counter()
         self.frames = 0
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o666)
+        try:
+            placeholder = json.dumps({"running": True, **self.meta}, indent=2, default=str).encode()
+            os.write(self._fd, placeholder + b"\n" + b" " * max(0, RESERVED_BYTES - len(placeholder) - 1))
+        except OSError:
+            os.close(self._fd)
+            raise
 
     def write(self, result: FrameResult) -> None:
         self.frames += 1
@@ -87,7 +103,19 @@ class SummarySink:
         }
 
     def close(self) -> None:
-        self.path.write_text(json.dumps(self.summary(), indent=2) + "\n")
+        """Write the summary over the reserved space (idempotent)."""
+        if self._fd < 0:
+            return
+        fd, self._fd = self._fd, -1
+        try:
+            data = (json.dumps(self.summary(), indent=2) + "\n").encode()
+            os.lseek(fd, 0, os.SEEK_SET)
+            view = memoryview(data)
+            while view.nbytes:
+                view = view[os.write(fd, view):]
+            os.ftruncate(fd, len(data))
+        finally:
+            os.close(fd)
 
     def __enter__(self) -> SummarySink:
         return self

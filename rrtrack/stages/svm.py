@@ -42,14 +42,16 @@ import math
 import zipfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from sklearn.calibration import CalibratedClassifierCV
-from sklearn.model_selection import StratifiedKFold, cross_val_score
-from sklearn.svm import SVC
 
 from rrtrack.errors import ConfigError, CorruptInputError, InputNotFoundError
 from rrtrack.stages.features import FEATURE_NAMES, FEATURE_SIZE, GEOMETRY_SIZE, intensity_present
+
+if TYPE_CHECKING:  # scikit-learn (and pandas with it) is imported when a classifier is trained or used
+    from sklearn.calibration import CalibratedClassifierCV
+    from sklearn.svm import SVC
 
 __all__ = ["LAYOUTS", "MODEL_FORMAT", "MODEL_VERSION", "PersonSvm", "SvmParams"]
 
@@ -300,6 +302,8 @@ class PersonSvm:
         return xs
 
     def _svc(self, c: float, gamma: float) -> SVC:
+        from sklearn.svm import SVC
+
         return SVC(
             C=c,
             kernel="rbf",
@@ -314,6 +318,8 @@ class PersonSvm:
         # Cross-validated accuracy on the already scaled samples, as libsvm's tools/grid.py does on the
         # svm-scale output of the published node. Strictly better only, so ties keep the
         # earlier (smaller, smoother) candidate.
+        from sklearn.model_selection import StratifiedKFold, cross_val_score
+
         folds = StratifiedKFold(self.params.grid_folds, shuffle=True, random_state=self.params.random_state)
         best = (-1.0, self.params.c, self.params.gamma)
         for c in self.params.grid_c:
@@ -324,6 +330,9 @@ class PersonSvm:
         return float(best[1]), float(best[2])
 
     def _train(self, xs: np.ndarray, y: np.ndarray, c: float, gamma: float, fewest: int) -> None:
+        from sklearn.calibration import CalibratedClassifierCV
+        from sklearn.model_selection import StratifiedKFold
+
         if fewest >= self.params.platt_min_per_class:
             folds = StratifiedKFold(self.params.platt_folds, shuffle=True, random_state=self.params.random_state)
             model: SVC | CalibratedClassifierCV = CalibratedClassifierCV(
@@ -372,6 +381,8 @@ class PersonSvm:
         if not usable.any():
             return out
         xs = self._scale(x[usable])
+        from sklearn.calibration import CalibratedClassifierCV  # loaded with the model already
+
         if isinstance(self._model, CalibratedClassifierCV):
             # Column of the person class, by label (libsvm's order is that of the first training
             # sample: the published node's prob_estimates[0] is P(person) only if that was one).

@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import time
+import types
 from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
+import mcap.writer as mcap_writer
 import numpy as np
-from mcap.writer import CompressionType, Writer
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from rrtrack.archive.codec import encode_message, encode_record, record_jsonschema, record_types
 from rrtrack.archive.format import (
@@ -41,10 +47,16 @@ from rrtrack.archive.source import Source
 from rrtrack.io.pointcloud2 import CloudBuffer, PointField
 from rrtrack.io.write import POINTCLOUD2_MSGDEF, _typestore
 from rrtrack.sinks.archive.scene import Scene, frame_views
+from rrtrack.sinks.files import WholeFile
 from rrtrack.types import FrameResult
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _ROS_CODE = {"i1": 1, "u1": 2, "i2": 3, "u2": 4, "i4": 5, "u4": 6, "f4": 7, "f8": 8}
+#: zstd level of the archive's chunks: the mcap writer's own (`zstandard.compress`, level 3), from
+#: one context reused instead of one per chunk, so the bytes are the same. Lower levels are faster
+#: but not smaller everywhere (level 2: 1 % smaller on OS1-32 frames, 5.6 % larger on VLP-16
+#: ones); benchmarks/bench_logging.py prints the levels' time and size on the benchmark's chunks.
+ZSTD_LEVEL = 3
 # bytes_per_stage names the scene topics by the view drawn: the svm method's object boxes are clusters.
 _STAGE_OF_TOPIC = {"voting": STAGE_OF_TOPIC, "svm": SVM_STAGE_OF_TOPIC}
 
@@ -67,6 +79,7 @@ class McapArchiveSink:
             and replay needs `source` to find the clouds.
         input_topic: topic of the input cloud (keep the recording's own, e.g. `/ouster/points`).
         compression: chunk compression, "zstd", "lz4" or "none".
+        zstd_level: the zstd level (`ZSTD_LEVEL` by default).
         frames_per_chunk: frames per chunk; the chunk is closed and the file flushed after that
             many frames (1: a crash loses at most the frame being written).
         recording_id: the Rerun recording id of the live run, stored so a replay can write the
@@ -91,6 +104,7 @@ class McapArchiveSink:
         keep_input: bool = True,
         input_topic: str = "/points",
         compression: Literal["zstd", "lz4", "none"] = "zstd",
+        zstd_level: int = ZSTD_LEVEL,
         frames_per_chunk: int = 1,
         recording_id: str = "",
         source: Source | None = None,
@@ -106,11 +120,13 @@ class McapArchiveSink:
         self.keep_input = keep_input
         self.input_topic = input_topic
         self.frames_per_chunk = max(1, int(frames_per_chunk))
-        self._file = self.path.open("wb")
+        self._file = WholeFile(self.path)
+        self._good_bytes = 0  # the file's size after its last complete frame (0: none yet)
         # Chunks are closed at frame boundaries by Writer.flush() (mcap >= 1.6), so chunk_size is
         # set far above a frame. Older mcap has no flush(): a chunk per message, closed at once.
         self._can_flush = callable(getattr(Writer, "flush", None))
         self._writer = Writer(self._file, chunk_size=1 << 30 if self._can_flush else 1, compression=_COMPRESSION[compression])
+        self._zstd = _zstd_module(zstd_level)
         self._writer.start(profile="ros2" if keep_input else "", library="rrtrack")
         self._writer.add_metadata(ARCHIVE_METADATA, {
             "format_version": FORMAT_VERSION, "input_topic": input_topic if keep_input else "",
@@ -228,11 +244,37 @@ class McapArchiveSink:
         """Close the open chunk and push it to the OS: everything written so far survives a crash."""
         if self._pending and not self._closed:
             if self._can_flush:
-                self._writer.flush()
+                with _chunks_compressed_by(self._zstd):
+                    self._writer.flush()
             else:
                 self._file.flush()
             self._pending = 0
-            self.file_bytes.append(self._file.tell())
+            self._good_bytes = self._file.tell()
+            self.file_bytes.append(self._good_bytes)
+
+    def stop_at_last_frame(self) -> None:
+        """After a write error: cut the file back to its last complete frame and end it there.
+
+        The frames before stay a valid MCAP: the file ends with DataEnd and a Footer without a
+        summary (which every MCAP reader reads by a pass over the data; rrtrack's readers do). If
+        even those few bytes cannot be written, the file is left cut at the frame boundary, which
+        readers take as a truncated MCAP with every complete frame. Closes the sink.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._file.cut(self._good_bytes)
+            if self._good_bytes:
+                tail = RecordBuilder()
+                DataEnd(0).write(tail)
+                Footer(0, 0, 0).write(tail)
+                try:
+                    self._file.write_at(self._good_bytes, tail.end() + MCAP0_MAGIC)
+                except OSError:
+                    self._file.cut(self._good_bytes)
+        finally:
+            self._file.close()
 
     def close(self) -> None:
         """Write the summary and footer and close the file (idempotent)."""
@@ -240,7 +282,8 @@ class McapArchiveSink:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            with _chunks_compressed_by(self._zstd):
+                self._writer.finish()
         finally:
             self._file.close()
 
@@ -249,6 +292,28 @@ class McapArchiveSink:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
+
+
+def _zstd_module(level: int) -> Any:
+    """What the mcap writer takes for the `zstandard` module: `compress` at `level`, one context reused."""
+    import zstandard
+
+    return types.SimpleNamespace(compress=zstandard.ZstdCompressor(level=level).compress)
+
+
+@contextmanager
+def _chunks_compressed_by(zstd: Any) -> Iterator[None]:
+    """The mcap writer's chunks compressed by `zstd` while in the block (it has no level option).
+
+    The writer looks up its module's `zstandard` when it closes a chunk, so it is swapped for the
+    calls that close chunks (flush, finish) and put back; a run writes its archive from one thread.
+    """
+    real = mcap_writer.zstandard
+    mcap_writer.zstandard = zstd
+    try:
+        yield
+    finally:
+        mcap_writer.zstandard = real
 
 
 def _cloud_cdr(cloud: CloudBuffer, store: Any) -> bytes:

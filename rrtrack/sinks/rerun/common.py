@@ -117,13 +117,15 @@ class Series:
         if path not in self._styled:
             name = path.rsplit("/", 1)[-1]
             self._style(path, rr.SeriesLines(names=name) if color is None else rr.SeriesLines(names=name, colors=[color]))
-        self.rec.log(path, rr.Scalars(value))
+        # from_fields logs the same component as Scalars(value) at a third of the cost (measured
+        # 60 against 170 us a call; some 20 series a frame).
+        self.rec.log(path, rr.Scalars.from_fields(scalars=[value]))
 
     def marker(self, path: str, value: float, style: rr.SeriesPoints) -> None:
         """One value of a series drawn as markers in `style`."""
         if path not in self._styled:
             self._style(path, style)
-        self.rec.log(path, rr.Scalars(value))
+        self.rec.log(path, rr.Scalars.from_fields(scalars=[value]))
 
     def _style(self, path: str, style: rr.SeriesLines | rr.SeriesPoints) -> None:
         self._styled.add(path)
