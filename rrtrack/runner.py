@@ -220,14 +220,15 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
                 return RerunSink(out_dir / "run.rrd", recording_id=recording_id)
 
             records.append((out_dir / "run.rrd", rrd_sink))
-        writer = None
+        writers: list[Any] = []
         inline_records: list[Any] = []
         # A daemonic process (a Dask worker's) may not have children: it writes its records itself,
         # and a batch's parallelism is its workers anyway.
         if records and records_process and not _daemonic():
             from rrtrack.sinks.writer import RecordWriter
 
-            writer = stack.enter_context(RecordWriter(records, report=_records_report))
+            # One writer process per record: the archive (zstd) and the .rrd encode side by side.
+            writers = [stack.enter_context(RecordWriter([record], report=_records_report)) for record in records]
         else:
             for path, make in records:
                 inline_records.append(stack.enter_context(_written(path, lambda _path, make=make: make())))
@@ -255,8 +256,8 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         bar = _progress(total, quiet)
         stop_request = stack.enter_context(StopRequest(reader, duration_s=duration_s))
         received = getattr(reader, "received_ns", None) if live else None
-        if writer is not None:
-            sinks.insert(2, _Handover(writer, received))  # where the records were in the sinks' order
+        if writers:
+            sinks.insert(2, _Handover(writers, received))  # where the records were in the sinks' order
         latency_sink = next((s for s in sinks if callable(getattr(s, "write_latency", None))), None)
         latency_ms: dict[int, float] = {}
         floor_from_sensor = None  # the last frame's that had one, for summary.json (batch's floor-frame map)
@@ -279,14 +280,18 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
         finally:
             bar.close()
             report = None
-            if writer is not None:
+            for writer in writers:
                 try:
-                    report = writer.close()  # every record written, closed, their figures back
+                    got = writer.close()  # every record written, closed, their figures back
+                    if got and got.get("bytes_per_stage"):  # the archive's
+                        report = got
+                    elif report is None:
+                        report = got
                 except OutputError as exc:
                     failure = failure or exc
                 for index, ms in writer.latency_ms.items():  # ... up to the records written there
                     latency_ms[index] = max(ms, latency_ms.get(index, 0.0))
-            else:
+            if not writers:
                 for record in inline_records:
                     _close_record(record, failure)
                 archive = next((r for r in inline_records if hasattr(r, "bytes_per_stage")), None)
@@ -318,14 +323,15 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
 
 
 class _Handover:
-    """The records' place in the sinks: each result handed to the record writer (with a live scan's arrival time)."""
+    """The records' place in the sinks: each result handed to the record writers (with a live scan's arrival time)."""
 
-    def __init__(self, writer: Any, received: dict[int, int] | None) -> None:
-        self.writer, self.received = writer, received
+    def __init__(self, writers: list[Any], received: dict[int, int] | None) -> None:
+        self.writers, self.received = writers, received
 
     def write(self, result: FrameResult) -> None:
         arrived = self.received.get(result.frame.index) if self.received is not None else None
-        self.writer.write(result, arrived)
+        for writer in self.writers:
+            writer.write(result, arrived)
 
 
 class _Named:

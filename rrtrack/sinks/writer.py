@@ -40,8 +40,9 @@ from rrtrack.types import FrameResult
 _END = "end"
 _FRAME = "frame"
 #: Seconds the child may take to close its sinks once the run has ended (a whole archive's
-#: summary and a .rrd flush take well under one); past it the child ends without them.
-CLOSE_DEADLINE_S = 60
+#: summary and a .rrd flush take well under one; the Rerun sink bounds its flush at 20); past it
+#: the kernel ends the child and the run reports the record unfinished.
+CLOSE_DEADLINE_S = 30
 # Rerun's log level (read when the SDK is first imported, in the child): warnings, but not its file
 # writer's failure, which the child reports itself.
 _RERUN_LOG = "warn,re_log_encoding::rrd::file_sink=off,re_log_encoding::rrd::encoder=off,re_sdk::recording_stream=off"
@@ -140,7 +141,15 @@ class RecordWriter:
             if reply[0] == "closed":
                 self._report_value, self.cpu_s = reply[1], reply[2]
                 break
-        self._finish_child()
+        self._finish_child(timeout_s=CLOSE_DEADLINE_S + 10.0)
+        if self._report_value is None and self._proc.exitcode != 0:  # ended by its closing deadline (or killed)
+            if self._error is None:  # the cause looked for before the file is cut
+                path = Path(self._make_sinks[0][0]) if len(self._make_sinks) == 1 else Path("records")
+                what = f"could not be written (after frame {max(self.done_ns)})" if self.done_ns else "could not be finished"
+                self._error = OutputError(path, what, _why(path, f"its writer ended with code {self._proc.exitcode}"))
+            for path, _ in self._make_sinks:
+                if Path(path).suffix == ".rrd" and Path(path).exists():
+                    cut_rrd_to_whole_messages(Path(path))
         if self._error is not None:
             raise self._error
         return self._report_value
@@ -244,7 +253,10 @@ class RecordWriter:
             pass
         finally:
             signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the sinks close undisturbed ...
-            signal.signal(signal.SIGALRM, _give_up)  # ... within CLOSE_DEADLINE_S, or not at all
+            # ... within CLOSE_DEADLINE_S, or not at all: the kernel ends the process (SIG_DFL), since a
+            # Python handler never runs while the Rerun SDK blocks in native code (seen: a disconnect
+            # after its file writer failed waited for good).
+            signal.signal(signal.SIGALRM, signal.SIG_DFL)
             signal.alarm(CLOSE_DEADLINE_S)
             for path, sink in reversed(sinks):
                 try:
@@ -307,11 +319,6 @@ def _why(path: Path, message: str) -> str:
     except OSError:
         pass
     return message
-
-
-def _give_up(signum: int, frame: object) -> None:
-    """A sink that does not close within the deadline (a writer library stuck on a dead file): end now."""
-    os._exit(70)
 
 
 def _stop_at_last_frame(sink: Any) -> None:

@@ -14,9 +14,10 @@ voxels, objects and votes) and `svm` (clusters, learning) -- picked by `records.
 
 The same FrameResults always give the same record (`rerun rrd compare` equal), so a replayed
 archive can be checked against the live run: the logging-time and log-tick timelines are off,
-a file-only record is cut into chunks by size, not by a wall-clock tick, and NaN is logged as
-null (the comparison finds NaN != NaN). Two processes may still write the chunks of one entity
-in another order (the SDK's batcher): compare records of different processes with `--unordered`.
+a file-only record is cut into chunks by size and rows, not by a wall-clock tick, and NaN is
+logged as null (the comparison finds NaN != NaN). Two processes may still write the chunks of one
+entity in another order (the SDK's batcher): compare records of different processes with
+`--unordered`.
 """
 
 from rrtrack.sinks.rerun.sink import VIEWS, RerunSink, SinkCost, rerun_binary

@@ -69,6 +69,29 @@ from rrtrack.types import POINT_BYTES, FrameResult
 # The view of each records kind.
 VIEWS: dict[str, type[VotingView] | type[SvmView]] = {VotingView.kind: VotingView, SvmView.kind: SvmView}
 _NEVER_S = 365 * 24 * 3600.0  # a batcher tick that never fires during a run
+# A file-only record's chunks: at most this many rows (frames) of one entity, at most this many
+# bytes (the SDK's estimate), so that memory stays flat over a long run. rerun-sdk 0.41; measured
+# as the RSS of `rrtrack replay` of a 10,000-frame VLP-16 case4 archive into an .rrd (and of
+# the run's process tree, `benchmarks/bench_memory.py`), from frame 500 to the end:
+# * The batcher keeps one accumulator per entity and, with no tick, flushed one only at 2 MiB of
+#   *estimated* payload. The small entities (a Scalars per stage, the boxes and AnyValues of the
+#   objects and votes, the tracks, the text) log a few hundred estimated bytes a frame, so they
+#   stayed pending for thousands of frames, and a pending row costs far more than its estimate
+#   (~1.5 kB per component array: 48 kB for the objects' boxes + 28 AnyValues, 1.8 kB for a
+#   Scalars; ~0.25 MB a frame in all). That was the growth: replay +110 MB (+22 %, max +35 %),
+#   run +23 % at its max. The row cap bounds every accumulator (~0.25 MB x _FLUSH_NUM_ROWS once).
+# * The FileSink keeps the RRD footer's manifest until the file closes: a row per chunk over
+#   every entity x component x timeline column, ~8 kB a chunk here, so memory grows with the
+#   chunks written. 100-row, 2 MiB chunks (5,300 in 10,000 frames): +47 MB; 200-row, 8 MiB
+#   (~20 frames of the raw scan a chunk; 2,100 chunks): ~17 MB at that rate. Larger ones hold
+#   more pending (300 rows with 32 or 64 MiB, 500 rows: measured worse). Without the footer
+#   (`FileSink(write_footer=False)`) nothing is kept (+0.2 %), but `rerun rrd verify` rejects the
+#   file ("Missing RRD footer") and the viewer cannot page a large record in by its index: that
+#   choice (`footer=False`, for a live run that never ends) is left to the caller.
+# With both caps: replay +12.6 %, run +8.5 % at its max (its MCAP archive alone: +6 %). The rest
+# is the allocator (glibc arenas of the SDK's threads: MALLOC_ARENA_MAX=2 roughly halves it).
+# Still cut by size and rows only, never by time: the same results give the same chunks.
+_FLUSH_NUM_ROWS = 200
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +123,9 @@ class RerunSink:
         blueprint: the layout to send; None sends `rrtrack.blueprint.default_blueprint()`.
         grpc_port, web_port: ports for `spawn` / `serve_web` (with both, the web proxy takes
             grpc_port + 1).
+        footer: end the .rrd with its footer (the chunk index `rerun rrd verify` requires and the
+            viewer pages a large file in by). Its index is held in memory until `close()`, ~8 kB a
+            chunk; False keeps nothing (for a run without an end), and the SDK says so on stderr.
 
     Raises:
         ValueError: nothing to write to (no path, no viewer).
@@ -116,6 +142,7 @@ class RerunSink:
         blueprint: rrb.BlueprintLike | None = None,
         grpc_port: int = 9876,
         web_port: int = 9090,
+        footer: bool = True,
     ) -> None:
         if path is None and not spawn and not serve_web:
             raise ValueError("RerunSink needs somewhere to write: a path, spawn=True or serve_web=True")
@@ -123,10 +150,12 @@ class RerunSink:
         self.web_url: str | None = None
         self.grpc_url: str | None = None
         self.server: subprocess.Popen[bytes] | None = None
-        # A file-only record is cut into chunks by size alone (no 200 ms tick), so the same results
-        # always give the same chunks: a replay then `rerun rrd compare`s equal to the live run.
-        # A live viewer keeps the default tick, for latency.
-        batcher = None if spawn or serve_web else rr.ChunkBatcherConfig(flush_tick=_NEVER_S)
+        # A file-only record is cut into chunks by size and rows alone (no 200 ms tick), so the same
+        # results always give the same chunks: a replay then `rerun rrd compare`s equal to the live
+        # run. The caps keep memory flat over a long run (see _FLUSH_NUM_ROWS). A live viewer keeps
+        # the default tick, for latency.
+        batcher = None if spawn or serve_web else rr.ChunkBatcherConfig(
+            flush_tick=_NEVER_S, flush_num_rows=_FLUSH_NUM_ROWS)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
         # Wall-clock timelines would make two records of the same results differ, too.
         self.rec.set_log_time_enabled(False)
@@ -134,7 +163,7 @@ class RerunSink:
         sinks: list[Any] = []
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(self.path))
+            sinks.append(rr.FileSink(self.path, write_footer=footer))
         if spawn:
             # The binary itself: `rr.spawn` looks for `rerun` on PATH, where a venv's may not be.
             rr.spawn(port=grpc_port, connect=False, hide_welcome_screen=True, executable_path=str(rerun_binary()),
@@ -159,6 +188,7 @@ class RerunSink:
         self._learning = False
         self._frames = 0
         self._total_ms = 0.0
+        self._footer = footer
         self._closed = False
 
     # -- static facts -------------------------------------------------------------------------
@@ -293,10 +323,19 @@ class RerunSink:
             return
         self._closed = True
         try:
-            self.rec.flush()
+            # Bounded: after its file writer failed (a full disk) the SDK's flush has been seen to wait forever.
+            # Well within the record writer's 30 s to close (`rrtrack.sinks.writer.CLOSE_DEADLINE_S`), so
+            # that the failure is told (below) and the file cut to whole messages; a sound flush of the
+            # last chunks (up to _FLUSH_NUM_ROWS frames) takes well under a second.
+            self.rec.flush(timeout_sec=20.0)
         except RuntimeError as exc:  # a viewer closed mid-run: the file is still finished below
             warnings.warn(f"Rerun: {exc}", RuntimeWarning, stacklevel=2)
-        self.rec.disconnect()
+        self.rec.disconnect()  # the file writer ends: the footer is written, or its write failed
+        # A writer that failed on the last chunks (a file-size limit, a full disk: they are written
+        # at this flush, up to _FLUSH_NUM_ROWS frames at once) says nothing to Python; no footer does.
+        if self.path is not None and self._footer and not _has_footer(self.path):
+            warnings.warn(f"Rerun: {self.path}: the file writer stopped before the end of the record", RuntimeWarning,
+                          stacklevel=2)
 
     def stop_server(self) -> None:
         """Stop the web server started by `serve_web` (no-op without one)."""
@@ -309,6 +348,15 @@ class RerunSink:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
+
+
+def _has_footer(path: Path) -> bool:
+    from rerun_bindings import check_for_rrd_footer
+
+    try:
+        return bool(check_for_rrd_footer(path))
+    except Exception:  # unreadable: no footer either
+        return False
 
 
 def _track_values(tracks: Any) -> rr.AnyValues:
