@@ -25,7 +25,6 @@ from __future__ import annotations
 import mmap
 import pickle
 from collections import deque
-from multiprocessing.connection import Connection, wait
 from typing import Any
 
 _ALIGN = 64
@@ -58,7 +57,7 @@ class Channel:
     # -- the sending side -----------------------------------------------------------------------
 
     def send(self, obj: Any, *, timeout_s: float | None = None, alive: Any = None) -> None:
-        """Hand `obj` over; waits while every slot is on its way.
+        """Hand `obj` (or a `Packed` one, pickled once for several channels) over; waits while every slot is on its way.
 
         Args:
             timeout_s: wait at most this long for a slot at a time, then ask `alive()`.
@@ -67,12 +66,11 @@ class Channel:
         Raises:
             ChannelClosed: the receiver is gone.
         """
-        buffers: list[pickle.PickleBuffer] = []
-        head = pickle.dumps(obj, protocol=5, buffer_callback=buffers.append)
-        views = [b.raw() for b in buffers]
+        packed = obj if isinstance(obj, Packed) else Packed(obj)
+        head, views = packed.head, packed.views
         total = sum(_aligned(v.nbytes) for v in views)
         if total > self.slot_bytes:  # too big for a slot: whole through the pipe
-            self._send_bytes(pickle.dumps((None, (), pickle.dumps(obj, protocol=5))))
+            self._send_bytes(pickle.dumps((None, (), pickle.dumps(packed.obj, protocol=5))))
             return
         while not self._free:
             self._wait_back(timeout_s, alive)
@@ -167,10 +165,6 @@ class Channel:
         except (BrokenPipeError, ConnectionResetError, OSError):
             pass  # the sender is gone: nobody to tell
 
-    def readable(self) -> Connection:
-        """The connection `recv` reads (for `multiprocessing.connection.wait`)."""
-        return self._recv_conn
-
     # -- both ---------------------------------------------------------------------------------
 
     def keep_sending_end(self) -> Channel:
@@ -196,8 +190,18 @@ class Channel:
             pass
 
 
+class Packed:
+    """An object pickled (protocol 5) with its arrays apart, ready for `Channel.send` to any number of channels."""
+
+    def __init__(self, obj: Any) -> None:
+        buffers: list[pickle.PickleBuffer] = []
+        self.obj = obj
+        self.head = pickle.dumps(obj, protocol=5, buffer_callback=buffers.append)
+        self.views = [b.raw() for b in buffers]
+
+
 def _aligned(n: int) -> int:
     return (n + _ALIGN - 1) // _ALIGN * _ALIGN
 
 
-__all__ = ["Channel", "ChannelClosed", "wait"]
+__all__ = ["Channel", "ChannelClosed", "Packed"]

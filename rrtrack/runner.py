@@ -282,11 +282,7 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
             report = None
             for writer in writers:
                 try:
-                    got = writer.close()  # every record written, closed, their figures back
-                    if got and got.get("bytes_per_stage"):  # the archive's
-                        report = got
-                    elif report is None:
-                        report = got
+                    report = writer.close() or report  # every record written, closed; the archive's figures back
                 except OutputError as exc:
                     failure = failure or exc
                 for index, ms in writer.latency_ms.items():  # ... up to the records written there
@@ -294,8 +290,7 @@ def run(input_path: str | Path, out_dir: str | Path, *, fmt: str | None = None, 
             if not writers:
                 for record in inline_records:
                     _close_record(record, failure)
-                archive = next((r for r in inline_records if hasattr(r, "bytes_per_stage")), None)
-                report = _records_report([archive]) if archive is not None else None
+                report = _records_report(inline_records)
             if failure is not None:
                 summary.meta["stopped"] = f"write error after {summary.frames} frame(s): {failure}"
             elif stop_request.reason is not None:
@@ -329,9 +324,12 @@ class _Handover:
         self.writers, self.received = writers, received
 
     def write(self, result: FrameResult) -> None:
+        from rrtrack.sinks.writer import message
+
         arrived = self.received.get(result.frame.index) if self.received is not None else None
+        packed = message(result, arrived)  # pickled once for every writer
         for writer in self.writers:
-            writer.write(result, arrived)
+            writer.write(result, arrived, packed=packed)
 
 
 class _Named:
@@ -344,9 +342,9 @@ class _Named:
         try:
             self.sink.write(result)
         except OSError as exc:
-            stop = getattr(self.sink, "stop_at_last_frame", None)
-            if callable(stop):
-                stop()
+            from rrtrack.sinks.files import stop_at_last_frame
+
+            stop_at_last_frame(self.sink)
             raise OutputError(self.path, f"could not be written at frame {result.frame.index}",
                               exc.strerror or str(exc)) from None
 
@@ -384,10 +382,10 @@ def _close_record(record: Any, failure: OutputError | None) -> None:
             raise
 
 
-def _records_report(records: Any) -> dict[str, Any]:
-    """What the run's summary needs from its records (computed where they were written)."""
+def _records_report(records: Any) -> dict[str, Any] | None:
+    """What the run's summary needs from its archive (computed where it was written); None without one."""
     archive = next((r for r in records if hasattr(r, "bytes_per_stage")), None)
-    return {"bytes_per_stage": {k: list(v) for k, v in archive.bytes_per_stage.items()} if archive is not None else {}}
+    return {"bytes_per_stage": {k: list(v) for k, v in archive.bytes_per_stage.items()}} if archive is not None else None
 
 
 def warm_up(method: str, cfg: config_mod.Config, *, frames: int = 6) -> None:

@@ -35,7 +35,9 @@ def test_replay_of_the_archive_is_the_same_record(run_dir: Path, tmp_path: Path)
     """replay --save of run.mcap gives an .rrd that `rerun rrd compare` finds equal to run.rrd."""
     out = tmp_path / "replay.rrd"
     assert main(["replay", str(run_dir / "run.mcap"), "--save", str(out), "--quiet"]) == 0
-    cmp = subprocess.run([str(rerun_binary()), "rrd", "compare", str(run_dir / "run.rrd"), str(out)], capture_output=True, text=True)
+    # run.rrd is written by the run's record writer process; the SDK may order one entity's chunks
+    # differently in another process, so the records are compared as sets of rows (still every row).
+    cmp = subprocess.run([str(rerun_binary()), "rrd", "compare", "--unordered", str(run_dir / "run.rrd"), str(out)], capture_output=True, text=True)
     assert cmp.returncode == 0, cmp.stderr[-2000:]
 
 
@@ -145,7 +147,7 @@ def test_svm_replay_of_the_archive_is_the_same_record(svm_run_dir: Path, tmp_pat
     assert {"clusters", "learning"} <= set(summary["bandwidth"]) and "voxels" not in summary["bandwidth"]
     out = tmp_path / "replay.rrd"
     assert main(["replay", str(svm_run_dir / "run.mcap"), "--save", str(out), "--quiet"]) == 0
-    cmp = subprocess.run([str(rerun_binary()), "rrd", "compare", str(svm_run_dir / "run.rrd"), str(out)],
+    cmp = subprocess.run([str(rerun_binary()), "rrd", "compare", "--unordered", str(svm_run_dir / "run.rrd"), str(out)],
                          capture_output=True, text=True)
     assert cmp.returncode == 0, cmp.stderr[-2000:]
     # The comparison is not vacuous: the record holds the learning series and the clusters.

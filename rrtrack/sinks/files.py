@@ -76,3 +76,13 @@ def cut_rrd_to_whole_messages(path: Path) -> int | None:
             offset += 16 + length
         f.truncate(offset)
         return offset
+
+
+def stop_at_last_frame(sink: object) -> None:
+    """After a write error: a sink that can cut its file back to its last whole frame does (best effort)."""
+    stop = getattr(sink, "stop_at_last_frame", None)
+    if callable(stop):
+        try:
+            stop()
+        except OSError:
+            pass

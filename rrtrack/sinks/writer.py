@@ -33,8 +33,8 @@ from types import TracebackType
 from typing import Any
 
 from rrtrack.errors import OutputError
-from rrtrack.ipc import Channel, ChannelClosed
-from rrtrack.sinks.files import cut_rrd_to_whole_messages
+from rrtrack.ipc import Channel, ChannelClosed, Packed
+from rrtrack.sinks.files import cut_rrd_to_whole_messages, stop_at_last_frame
 from rrtrack.types import FrameResult
 
 _END = "end"
@@ -60,8 +60,6 @@ class RecordWriter:
             (`write(result)`, `close()`); the path names its file in an error message.
         report: called in the child after the sinks closed: figures to hand back (picklable),
             returned by `close`.
-        ready: called in the child once the sinks exist: facts to hand back at once (picklable),
-            kept in `ready_info`.
         slots: results on their way at most (the bound on memory and on how far the run runs ahead).
         slot_bytes: array bytes one result may carry through shared memory (larger ones go through
             the pipe).
@@ -72,17 +70,15 @@ class RecordWriter:
 
     def __init__(self, make_sinks: Sequence[tuple[Path | str, Callable[[], Any]]], *,
                  report: Callable[[Sequence[Any]], Any] | None = None,
-                 ready: Callable[[Sequence[Any]], Any] | None = None,
                  slots: int = 4, slot_bytes: int = 64 << 20) -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context("fork")
-        self._make_sinks, self._report, self._ready = make_sinks, report, ready
+        self._make_sinks, self._report = make_sinks, report
         self._channel = Channel(ctx, slots=slots, slot_bytes=slot_bytes)
         self._proc = ctx.Process(target=self._child, args=(os.getpid(),), name="rrtrack-records", daemon=True)
         self._proc.start()
         self._channel.keep_sending_end()
-        self.ready_info: Any = None
         self.latency_ms: dict[int, float] = {}
         #: CPU seconds the child used (user + system, its threads included), known after `close`.
         self.cpu_s: float | None = None
@@ -94,16 +90,16 @@ class RecordWriter:
         if first is None or first[0] == "error":
             self._finish_child()
             raise self._error or OutputError("records", "the record writer did not start")
-        self.ready_info = first[1]
 
     # -- the run's side -------------------------------------------------------------------------
 
-    def write(self, result: FrameResult, received_ns: int | None = None) -> None:
+    def write(self, result: FrameResult, received_ns: int | None = None, *, packed: Packed | None = None) -> None:
         """Hand one result over (waits while `slots` are on their way).
 
         Args:
             received_ns: for a live run, when the scan's last packet came (`time.monotonic_ns`):
                 the child measures the latency to the records written (`latency_ms`).
+            packed: `message(result, received_ns)`, made once when several writers get the result.
 
         Raises:
             OutputError: the child could not write an earlier result (or this one cannot be sent).
@@ -112,7 +108,7 @@ class RecordWriter:
         if self._error is not None:
             raise self._error
         try:
-            self._channel.send((_FRAME, result, received_ns), timeout_s=0.5, alive=self._proc.is_alive)
+            self._channel.send(packed or message(result, received_ns), timeout_s=0.5, alive=self._proc.is_alive)
         except ChannelClosed:
             self._take_replies()
             raise self._error or OutputError("records", f"the record writer died at frame {result.frame.index}") from None
@@ -180,7 +176,7 @@ class RecordWriter:
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join(5.0)
-        self._take_replies(final=True)
+        self._take_replies()
         self._channel.close()
 
     def _next_reply(self, timeout_s: float) -> Any:
@@ -192,7 +188,7 @@ class RecordWriter:
             self._note(reply)
         return reply
 
-    def _take_replies(self, final: bool = False) -> None:
+    def _take_replies(self) -> None:
         try:
             for reply in self._channel.replies():
                 self._note(reply)
@@ -237,7 +233,7 @@ class RecordWriter:
                     failed = True
                     channel.reply(("error", _where_what(exc, Path(path), "cannot be written")))
                     return
-            channel.reply(("ready", self._ready([s for _, s in sinks]) if self._ready else None))
+            channel.reply(("ready", None))
             while True:
                 try:
                     kind, result, received_ns = channel.recv()
@@ -271,7 +267,7 @@ class RecordWriter:
                         failed = True
                         what = "could not be finished" if not frames else f"could not be written (after frame {frames[-1]})"
                         channel.reply(("error", _where_what(exc, path, what)))
-                    _stop_at_last_frame(sink)
+                    stop_at_last_frame(sink)
                     if path.suffix == ".rrd" and path.exists():
                         cut_rrd_to_whole_messages(path)  # readable up to its last whole message
             report = None
@@ -292,7 +288,7 @@ class RecordWriter:
                 sink.write(result)
             except OSError as exc:
                 channel.reply(("error", _where_what(exc, path, f"could not be written at frame {result.frame.index}")))
-                _stop_at_last_frame(sink)
+                stop_at_last_frame(sink)
                 return False
         now = time.monotonic_ns()
         latency = None
@@ -321,13 +317,9 @@ def _why(path: Path, message: str) -> str:
     return message
 
 
-def _stop_at_last_frame(sink: Any) -> None:
-    stop = getattr(sink, "stop_at_last_frame", None)
-    if callable(stop):
-        try:
-            stop()
-        except OSError:
-            pass
+def message(result: FrameResult, received_ns: int | None = None) -> Packed:
+    """What `RecordWriter.write` sends: pickled once, it can go to every writer."""
+    return Packed((_FRAME, result, received_ns))
 
 
 def _where_what(exc: BaseException, path: Path | None, what: str) -> tuple[str, str, str | None]:
