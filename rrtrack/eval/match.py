@@ -1,10 +1,23 @@
-"""Per-frame one-to-one matching of reported people to ground truth by bird's-eye distance.
+"""One-to-one matching of reported people to ground truth by bird's-eye distance.
 
 The scorer of the voting paper's precision / recall / F1 (Table 2): in every frame, reports and
-ground-truth people are matched one-to-one (Hungarian) on the ground-plane distance between box
-centres, a match counting only within `gate_m`. Ground-truth people with fewer than
-`min_visible_points` returns are optional: matching one is neither a hit nor a false alarm,
-missing one is not a miss.
+ground-truth people are matched one-to-one on the ground-plane distance between box centres, a
+match counting only within `gate_m`. Ground-truth people with fewer than `min_visible_points`
+returns are optional: matching one is neither a hit nor a false alarm, missing one is not a miss.
+
+Over a sequence the correspondences are CLEAR MOT's (Bernardin & Stiefelhagen 2008), made the way
+py-motmetrics makes them, so hits, misses, false alarms and identity switches equal its numbers:
+
+1. optional people and the reports `match_frame` pairs with them are set aside (the rule above);
+2. a person keeps the track it was last matched to when that track is reported this frame
+   within the gate (the carry-over: an established pair is not re-decided by distance);
+3. the people and reports left are matched by Hungarian assignment (most pairs, then the least
+   summed distance);
+4. an identity switch is a match whose track differs from the person's last matched track (the
+   last match, however many frames ago).
+
+The carry-over is what a per-frame Hungarian alone lacks: without it, two people close together
+flip between their tracks whenever the distances cross, and every flip counts as two switches.
 """
 
 from __future__ import annotations
@@ -78,32 +91,82 @@ class DetectionScore:
         return 2 * p * r / (p + r) if p + r else 0.0
 
 
+class ClearMatcher:
+    """CLEAR MOT correspondences frame after frame (steps 2-4 of the module doc), py-motmetrics' rule.
+
+    Call `update` once per frame, in order, with the required people only.
+    """
+
+    def __init__(self, *, gate_m: float) -> None:
+        self.gate_m = float(gate_m)
+        self.last_track_of: dict[int, int] = {}
+
+    def update(self, truth_ids: np.ndarray, truth_xy: np.ndarray, report_ids: np.ndarray,
+               report_xy: np.ndarray) -> tuple[list[tuple[int, int]], int]:
+        """Pairs (report index, truth index) of one frame and how many of them are identity switches."""
+        g, r = len(truth_ids), len(report_ids)
+        if g == 0 or r == 0:
+            return [], 0
+        dist = np.linalg.norm(np.asarray(truth_xy, float)[:, None, :] - np.asarray(report_xy, float)[None, :, :], axis=2)
+        dist[dist > self.gate_m] = np.nan  # may not pair
+        tids, rids = [int(x) for x in truth_ids], [int(x) for x in report_ids]
+        t_used, r_used = np.zeros(g, bool), np.zeros(r, bool)
+        pairs: list[tuple[int, int]] = []
+        for j, person in enumerate(tids):  # carry-over of established pairs
+            if person not in self.last_track_of:
+                continue
+            cand = [i for i in range(r) if not r_used[i] and rids[i] == self.last_track_of[person]]
+            if cand and np.isfinite(dist[j, cand[0]]):
+                i = cand[0]
+                t_used[j] = r_used[i] = True
+                pairs.append((i, j))
+        switches = 0
+        cost = dist.copy()
+        cost[t_used, :] = np.nan
+        cost[:, r_used] = np.nan
+        valid = np.isfinite(cost)
+        if valid.any():
+            big = 2 * min(cost.shape) * (np.abs(cost[valid]).max() + 1) + 1  # most pairs first, as motmetrics' solver
+            rows, cols = linear_sum_assignment(np.where(valid, cost, big))
+            for j, i in zip(rows.tolist(), cols.tolist()):
+                if not valid[j, i]:
+                    continue
+                person, track = tids[j], rids[i]
+                if person in self.last_track_of and self.last_track_of[person] != track:
+                    switches += 1
+                self.last_track_of[person] = track
+                t_used[j] = r_used[i] = True
+                pairs.append((i, j))
+        return pairs, switches
+
+
 def score(
     reports: dict[int, tuple[np.ndarray, np.ndarray]],
     truths: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]],
     *,
     gate_m: float = 0.5,
 ) -> DetectionScore:
-    """Precision / recall / F1 and identity switches over a sequence.
+    """Precision / recall / F1 and identity switches over a sequence (CLEAR MOT correspondences).
 
     Args:
         reports: frame -> (track ids (R,), xy (R, 2)).
         truths: frame -> (person ids (G,), xy (G, 2), optional (G,) bool).
     """
     tp = fp = fn = switches = 0
-    last_track_of: dict[int, int] = {}
+    clear = ClearMatcher(gate_m=gate_m)
     for frame in sorted(set(reports) | set(truths)):
         rid, rxy = reports.get(frame, (np.zeros(0, int), np.zeros((0, 2))))
         gid, gxy, gopt = truths.get(frame, (np.zeros(0, int), np.zeros((0, 2)), np.zeros(0, bool)))
-        m = match_frame(np.asarray(rxy).reshape(-1, 2), np.asarray(gxy).reshape(-1, 2), np.asarray(gopt, bool), gate_m=gate_m)
-        tp += len(m.pairs)
-        fp += len(m.false_alarms)
-        fn += len(m.misses)
-        for i, j in m.pairs:
-            person, track = int(gid[j]), int(rid[i])
-            if person in last_track_of and last_track_of[person] != track:
-                switches += 1
-            last_track_of[person] = track
+        rid, gid = np.asarray(rid).reshape(-1), np.asarray(gid).reshape(-1)
+        rxy, gxy, gopt = np.asarray(rxy, float).reshape(-1, 2), np.asarray(gxy, float).reshape(-1, 2), np.asarray(gopt, bool).reshape(-1)
+        m = match_frame(rxy, gxy, gopt, gate_m=gate_m)
+        keep = np.ones(rid.size, bool)
+        keep[m.optional_matched] = False
+        pairs, sw = clear.update(gid[~gopt], gxy[~gopt], rid[keep], rxy[keep])
+        tp += len(pairs)
+        fp += int(keep.sum()) - len(pairs)
+        fn += int((~gopt).sum()) - len(pairs)
+        switches += sw
     return DetectionScore(tp, fp, fn, switches)
 
 

@@ -4,7 +4,8 @@ Everything is measured on the bird's-eye distance between box centres, in metres
 a report and a person further apart than `gate_m` never match. Per gate:
 
 * **detection**: precision / recall / F1 of `rrtrack.eval.match.score` (the voting paper's
-  Table 2 scorer: per-frame Hungarian matching), with its own identity-switch count.
+  Table 2 scorer on CLEAR MOT's correspondences: established pairs carried over, the rest by
+  Hungarian), whose hits, misses, false alarms and identity switches equal py-motmetrics'.
 * **clear** (CLEAR MOT, Bernardin & Stiefelhagen 2008, computed by py-motmetrics): MOTA,
   MOTP in metres = the **mean centre distance of the matched pairs** (lower is better; not
   motmetrics' squared-distance convention: the distance matrix is built here in metres, NaN

@@ -23,6 +23,15 @@ FLOORS: tuple[tuple[str, tuple[str, ...], float], ...] = (
     ("F1 >= 0.95: cases 1, 3, 4, standing, side by side, trolley",
      ("case1", "case3", "case4", "standing_at_start", "side_by_side", "non_person_motion"), 0.95),
     ("F1 >= 0.85: case 2 (occlusion), case 5 (small room)", ("case2", "case5"), 0.85),
+    ("F1 >= 0.95: people still from the first scan to the last, alone and in a crowd; the crowd of eight",
+     ("standing_still", "sitting_still", "standing_in_crowd", "sitting_in_crowd", "crowd_of_eight"), 0.95),
+)
+#: Identity floors of issue 15 (gate 0.5 m): (what, cases, metric, bound, "max" | "min").
+IDENTITY_FLOORS: tuple[tuple[str, tuple[str, ...], str, float, str], ...] = (
+    ("no identity switch: cases 4, 6, side by side, crossing, following, overtaking",
+     ("case4", "case6", "side_by_side", "crossing", "following", "overtaking"), "id_switches", 0, "max"),
+    ("at most 6 identity switches: case 5", ("case5",), "id_switches", 6, "max"),
+    ("IDF1 >= 0.95: every simulated case but case 5", ("*", "-case5"), "idf1", 0.95, "min"),
 )
 JAEMIN_FLOOR = 0.90
 BANDWIDTH_NOTE = "case4 (its run.mcap archive gives Table 4, so its rate includes writing it)"
@@ -88,7 +97,31 @@ def floors_table(results: dict[str, Any]) -> str:
             rows.append(["no identity switch, single-person cases" if first else "", it["name"], str(sw),
                          "pass" if sw == 0 else "**fail**"])
             first = False
+    for what, cases, metric, bound, kind in IDENTITY_FLOORS:
+        first = True
+        for key, run in runs.items():
+            it = results["items"][key]
+            if it["dataset"] != "sim" or not _case_in(it["case"], cases):
+                continue
+            v = identity_numbers(run["metrics"])[metric]
+            ok = v is not None and (v <= bound if kind == "max" else v >= bound)
+            rows.append([what if first else "", it["name"], _f(v), "pass" if ok else "**fail**"])
+            first = False
     return _table(["floor (voting method, gate 0.5 m)", "recording", "measured", ""], rows)
+
+
+def _case_in(case: str, cases: tuple[str, ...]) -> bool:
+    """`cases` names cases; "*" is every case, "-name" leaves one out."""
+    if f"-{case}" in cases:
+        return False
+    return "*" in cases or case in cases
+
+
+def identity_numbers(metrics: dict[str, Any], gate: str = "0.5") -> dict[str, Any]:
+    """IDF1, identity switches (CLEAR MOT, py-motmetrics' rule) and HOTA's AssA of one run at a gate."""
+    m = _g(metrics, gate)
+    return {"idf1": (m.get("identity") or {}).get("idf1"), "id_switches": m["clear"].get("id_switches"),
+            "assa": (m.get("hota") or {}).get("assa")}
 
 
 def speed_table(results: dict[str, Any]) -> str:
@@ -130,13 +163,18 @@ def table2(results: dict[str, Any], method: str = "voting") -> str:
         m = _g(run["metrics"])
         d = m["detection"]
         s = run["summary"]
-        rows.append([_item_label(results, key), _f(d["precision"]), _f(d["recall"]), _f(d["f1"]),
+        ident = identity_numbers(run["metrics"])
+        rows.append([_item_label(results, key), _f(d["precision"]), _f(d["recall"]), _f(d["f1"]), _f(ident["idf1"]),
+                     _f(d["id_switches"]), _f(ident["assa"]),
                      _f(_g(run["metrics"], "0.3")["detection"]["f1"]), _f(s.get("hz"), 1),
-                     _f((s.get("pipeline_ms") or {}).get("median"), 2), _f(d["id_switches"])])
-    return _table(["case", "precision", "recall", "F1", "F1 @0.3 m", "frames/s (end to end)", "pipeline ms (median)",
-                   "id switches"], rows) + (
-        f"\n\nFrames/s: the whole `rrtrack run` per recording, archive off except on {BANDWIDTH_NOTE}; the first "
-        "recording of a method includes numba's compile (or cache load). Id switches are not defined on the Jaemin "
+                     _f((s.get("pipeline_ms") or {}).get("median"), 2)])
+    return _table(["case", "precision", "recall", "F1", "IDF1", "id switches", "AssA", "F1 @0.3 m", "frames/s (end to end)",
+                   "pipeline ms (median)"], rows) + (
+        f"\n\nIdentity next to detection: IDF1 (Ristani et al. 2016), identity switches (CLEAR MOT: a person's "
+        "matched track differs from its last matched one; rrtrack's scorer and py-motmetrics agree) and HOTA's "
+        "association accuracy AssA (Luiten et al. 2021, averaged over the localisation thresholds). "
+        f"Frames/s: the whole `rrtrack run` per recording, archive off except on {BANDWIDTH_NOTE}; the first "
+        "recording of a method includes numba's compile (or cache load). Identity is not defined on the Jaemin "
         "labels (no track ids).")
 
 
@@ -175,8 +213,9 @@ def tracking_table(results: dict[str, Any], method: str) -> str:
         c, i, h = m["clear"], m["identity"] or {}, m["hota"] or {}
         mt = "/".join(_f(c.get(k)) for k in ("mostly_tracked", "partially_tracked", "mostly_lost"))
         rows.append([_item_label(results, key), _f(c.get("mota")), _f(c.get("motp_m")), _f(i.get("idf1")),
-                     _f(c.get("id_switches")), _f(c.get("fragmentations")), mt, _f(h.get("hota"))])
-    return _table(["recording", "MOTA", "MOTP (m)", "IDF1", "ID sw.", "frag.", "MT/PT/ML", "HOTA"], rows)
+                     _f(c.get("id_switches")), _f(c.get("fragmentations")), mt, _f(h.get("hota")), _f(h.get("deta")),
+                     _f(h.get("assa"))])
+    return _table(["recording", "MOTA", "MOTP (m)", "IDF1", "ID sw.", "frag.", "MT/PT/ML", "HOTA", "DetA", "AssA"], rows)
 
 
 STAGE_ORDER = ("input", "membership", "roi", "voxels", "segments", "clusters", "classify", "tracker", "learning",
@@ -381,15 +420,18 @@ def write_report(results: dict[str, Any], out_dir: Path) -> Path:
         f"`{mf.get('commit')}`, {mf.get('date')}. Suite wall time {_f(t.get('total'), 0)} s (recordings "
         f"{_f(t.get('recordings'), 0)} s, runs {_f(t.get('runs'), 0)} s, KITTI {_f(t.get('kitti'), 0)} s).",
         "",
-        "**Scoring.** Every report row is matched one-to-one per frame (Hungarian) to the ground-truth people by the "
+        "**Scoring.** Every report row is matched one-to-one per frame to the ground-truth people by the "
         "bird's-eye distance between box centres; a pair counts only within the **gate: 0.5 m unless a column says "
-        "0.3 m**. Ground-truth people with fewer than 10 visible points are optional (matching one is neither a hit nor "
+        "0.3 m**; a pair made in one frame is kept while it stays within the gate (CLEAR MOT's correspondences, as "
+        "py-motmetrics makes them), the rest are matched by Hungarian assignment. Ground-truth people with fewer than "
+        "10 visible points are optional (matching one is neither a hit nor "
         "a false alarm). Precision / recall / F1 are the voting paper's; CLEAR MOT and IDF1 come from py-motmetrics "
         "with distances in metres, HOTA from trackeval (similarity 1 − d/gate). Rates are frames per second of the "
         "whole `rrtrack run` (decode + method + tracks CSV, archive off except for the bandwidth run) on this shared "
         "2-core machine, numba compile time included in the first recording of each method only.",
         "",
-        "Simulated recordings: `rrtrack sim` cases at seed 0, default lengths, sensor 1.2 m above the floor, "
+        f"Simulated recordings: `rrtrack sim` cases at seed {', '.join(str(x) for x in results.get('seeds', [0]))}, "
+        "default lengths, sensor 1.2 m above the floor, "
         "os1-32 (32 × 1024) and vlp-16. Real: the Jaemin VLP-16 indoor captures, labels as ground truth (no intensity, "
         "no track ids in the labels: MOTA there is MODA and identity metrics are not computed).",
         "",

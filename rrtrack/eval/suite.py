@@ -45,10 +45,13 @@ class SuiteItem:
     recording: str
     truth: str
     case: str
+    seed: int = 0
 
     @property
     def key(self) -> str:
-        return f"{self.case}_{self.sensor}" if self.dataset == "sim" else f"jaemin_{self.case}"
+        if self.dataset != "sim":
+            return f"jaemin_{self.case}"
+        return f"{self.case}_{self.sensor}" + (f"_s{self.seed}" if self.seed else "")
 
 
 def default_work_dir() -> Path:
@@ -68,32 +71,35 @@ def default_data_dir() -> Path | None:
 # -- recordings --------------------------------------------------------------------------------------
 
 
-def _make_recording(case: str, sensor: str, path: str, duration_s: float | None = None) -> str:
+def _make_recording(case: str, sensor: str, path: str, duration_s: float | None = None, seed: int = 0) -> str:
     from rrtrack.sim.cases import build_case
     from rrtrack.sim.record import write_recording
     from rrtrack.sim.sensors import sensor_by_name
 
-    write_recording(build_case(case, sensor_by_name(sensor, 1.2), seed=0, duration_s=duration_s), Path(path))
+    write_recording(build_case(case, sensor_by_name(sensor, 1.2), seed=seed, duration_s=duration_s), Path(path))
     return path
 
 
 def sim_items(work_dir: Path, *, sensors: Iterable[str] = SENSORS, cases: Iterable[str] | None = None,
               jobs: int = 2, progress: Callable[[str], None] | None = None,
-              duration_s: float | None = None) -> list[SuiteItem]:
-    """The simulated recordings (seed 0, default lengths), made in `work_dir/sim` unless present.
+              duration_s: float | None = None, seeds: Iterable[int] = (0,)) -> list[SuiteItem]:
+    """The simulated recordings (default lengths), made in `work_dir/sim` unless present.
 
-    `duration_s` shortens every case (tests); such recordings go in their own folder.
+    `duration_s` shortens every case (tests); such recordings go in their own folder. `seeds`: the
+    scenario seeds (people, speeds, paths, noise); seed 0 keeps the plain names, others add `_s<seed>`.
     """
     from rrtrack.sim.cases import CASES
     from rrtrack.sim.record import truth_csv_path
 
     rec_dir = work_dir / ("sim" if duration_s is None else f"sim_{duration_s:g}s")
     rec_dir.mkdir(parents=True, exist_ok=True)
-    items = [
-        SuiteItem(f"{case} {sensor}", "sim", sensor, str(rec_dir / f"{case}_{sensor}.mcap"),
-                  str(truth_csv_path(rec_dir / f"{case}_{sensor}.mcap")), case)
-        for sensor in sensors for case in (cases or CASES)
-    ]
+    def item(case: str, sensor: str, seed: int) -> SuiteItem:
+        stem = f"{case}_{sensor}" + (f"_s{seed}" if seed else "")
+        name = f"{case} {sensor}" + (f" seed {seed}" if seed else "")
+        rec = rec_dir / f"{stem}.mcap"
+        return SuiteItem(name, "sim", sensor, str(rec), str(truth_csv_path(rec)), case, seed)
+
+    items = [item(case, sensor, int(seed)) for seed in seeds for sensor in sensors for case in (cases or CASES)]
     missing = [it for it in items if not (Path(it.recording).is_file() and Path(it.truth).is_file())]
     if missing:
         from tqdm import tqdm
@@ -104,7 +110,7 @@ def sim_items(work_dir: Path, *, sensors: Iterable[str] = SENSORS, cases: Iterab
             # the simulator's parallel raycast holds numba's OpenMP pool, and a forked child that
             # simulates is then terminated ("fork() called from a process already using GNU OpenMP").
             with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=multiprocessing.get_context("forkserver")) as pool:
-                futures = [pool.submit(_make_recording, it.case, it.sensor, it.recording, duration_s) for it in missing]
+                futures = [pool.submit(_make_recording, it.case, it.sensor, it.recording, duration_s, it.seed) for it in missing]
                 for it, fut in zip(missing, futures):
                     fut.result()
                     bar.update(1)
@@ -148,19 +154,23 @@ def score_run(tracks_csv: Path, truth_path: str) -> dict[str, Any]:
 def run_suite(out_dir: Path, *, work_dir: Path | None = None, data_dir: Path | None = None,
               methods: Iterable[str] = ("voting",), sensors: Iterable[str] = SENSORS, cases: Iterable[str] | None = None,
               jobs: int = 2, progress: Callable[[str], None] | None = None, duration_s: float | None = None,
-              kitti: bool = True) -> dict[str, Any]:
-    """Run the paper suite; writes `out_dir/results.json` and returns its content."""
+              kitti: bool = True, seeds: Iterable[int] = (0,)) -> dict[str, Any]:
+    """Run the paper suite; writes `out_dir/results.json` and returns its content.
+
+    `seeds`: simulate every case at these seeds (default seed 0 only).
+    """
     from tqdm import tqdm
 
     work_dir = work_dir or default_work_dir()
     methods = tuple(methods)
+    seeds = tuple(int(x) for x in seeds)
     t0 = time.perf_counter()
     say = progress or (lambda _msg: None)
-    items = sim_items(work_dir, sensors=sensors, cases=cases, jobs=jobs, progress=say, duration_s=duration_s)
+    items = sim_items(work_dir, sensors=sensors, cases=cases, jobs=jobs, progress=say, duration_s=duration_s, seeds=seeds)
     items += jaemin_items(data_dir)
     t_sim = time.perf_counter() - t0
     results: dict[str, Any] = {"suite": "paper", "machine": machine_facts(), "gates_m": list(GATES_M),
-                               "methods": list(methods), "items": {}, "runs": {}, "kitti": None,
+                               "methods": list(methods), "seeds": list(seeds), "items": {}, "runs": {}, "kitti": None,
                                "timing_s": {"recordings": round(t_sim, 1)}}
     for it in items:
         results["items"][it.key] = asdict(it)
@@ -171,7 +181,7 @@ def run_suite(out_dir: Path, *, work_dir: Path | None = None, data_dir: Path | N
         for it, method in jobs_list:
             run_dir = work_dir / ("runs" if duration_s is None else f"runs_{duration_s:g}s") / method / it.key
             extra = _method_options(method, it, run_dir.parent)
-            archive = it.dataset == "sim" and it.case == BANDWIDTH_CASE
+            archive = it.dataset == "sim" and it.case == BANDWIDTH_CASE and it.seed == 0
             summary = _run_one(it, method, run_dir, archive=archive, extra=extra)
             metrics = score_run(run_dir / "tracks.csv", it.truth)
             results["runs"].setdefault(method, {})[it.key] = {"summary": _slim(summary), "metrics": metrics,
@@ -181,7 +191,8 @@ def run_suite(out_dir: Path, *, work_dir: Path | None = None, data_dir: Path | N
     finally:
         bar.close()
     results["timing_s"]["runs"] = round(time.perf_counter() - t1, 1)
-    speed_item = next((it for it in items if it.dataset == "sim" and it.sensor == "os1-32" and it.case == BANDWIDTH_CASE), None)
+    speed_item = next((it for it in items if it.dataset == "sim" and it.sensor == "os1-32" and it.case == BANDWIDTH_CASE
+                       and it.seed == 0), None)
     if speed_item is not None:
         t3 = time.perf_counter()
         results["clustering_speed"] = clustering_speed(speed_item.recording)

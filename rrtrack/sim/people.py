@@ -429,6 +429,11 @@ def stand(duration_s: float) -> Keyframed:
     return Keyframed(((0.0, NEUTRAL), (duration_s, NEUTRAL)), name="stand")
 
 
+def sit_still(duration_s: float) -> Keyframed:
+    """Sit on a seat the whole time (the person's placement is the seat centre, facing away from the backrest)."""
+    return Keyframed(((0.0, SEATED), (duration_s, SEATED)), name="sit")
+
+
 def crouch(duration_s: float = 3.0) -> Keyframed:
     """Go down into a squat in 0.9 s, hold, come back up in 0.9 s."""
     d = max(duration_s, 2.0)
