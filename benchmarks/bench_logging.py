@@ -83,7 +83,11 @@ def compression_table(chunks: list[bytes], repeats: int) -> None:
 
     raw = sum(len(c) for c in chunks)
     tens = [b"".join(chunks[i:i + 10]) for i in range(0, len(chunks), 10)]
-    codecs = {f"zstd {level}": zstandard.ZstdCompressor(level=level).compress for level in (1, 2, 3, 5)}
+    from rrtrack.sinks.archive.writer import ZSTD_PARAMS
+
+    codecs = {"zstd, the archive's (ZSTD_PARAMS)": zstandard.ZstdCompressor(
+        compression_params=zstandard.ZstdCompressionParameters(**ZSTD_PARAMS)).compress}
+    codecs.update({f"zstd {level}": zstandard.ZstdCompressor(level=level).compress for level in (1, 2, 3, 5)})
     codecs["zstd 3, new context each"] = zstandard.compress  # what the mcap writer does by itself
     codecs["lz4"] = lz4.frame.compress
     rows = {}
@@ -98,9 +102,9 @@ def compression_table(chunks: list[bytes], repeats: int) -> None:
     ref = rows["zstd 3", "1"][1]
     print(f"\narchive chunk compression ({len(chunks)} frames, {raw / len(chunks) / 1e6:.2f} MB a frame uncompressed; "
           f"median of {repeats}):")
-    print(f"  {'codec':<26}{'frames/chunk':>13}{'ms/frame':>10}{'size x level 3':>16}")
+    print(f"  {'codec':<36}{'frames/chunk':>13}{'ms/frame':>10}{'size x level 3':>16}")
     for (name, per), (ms, ratio) in rows.items():
-        print(f"  {name:<26}{per:>13}{ms:>10.2f}{ratio / ref:>16.3f}")
+        print(f"  {name:<36}{per:>13}{ms:>10.2f}{ratio / ref:>16.3f}")
 
 
 def main() -> int:

@@ -1,14 +1,16 @@
 """Memory: the resident memory of `rrtrack run` with both records and of `rrtrack replay --save`, over 10,000 frames.
 
 Target: memory flat with both records on -- the resident memory of the whole process tree (the
-command and its children: the prefetching reader, the record writer) grows <= 5 % from frame 500
-to the end of a 10,000-frame run, for (a) `rrtrack run REC -o OUT --archive full` (tracks.csv,
-summary.json, run.mcap and run.rrd written; the CLI default) and (b) `rrtrack replay
+command and its children: the prefetching reader, the record writer) grows <= 5 % after the first
+500 frames, to the end of a 10,000-frame run, for (a) `rrtrack run REC -o OUT --archive full`
+(tracks.csv, summary.json, run.mcap and run.rrd written; the CLI default) and (b) `rrtrack replay
 OUT/run.mcap --save X.rrd --quiet` (the archive read back into an .rrd). Printed for each: frames,
-wall time, RSS at frame 500, at the last frame and its maximum in between, the growth from frame
-500 to the last frame and to the maximum (PASS/FAIL on the growth to the last frame), the split
-between the command's own process and its children, and the RSS at every tenth of the frames.
-Only the PASS/FAIL lines judge; the exit code is 0 either way.
+wall time, the most RSS the first 500 frames took (the reference: a sample at frame 500 alone would
+fall anywhere in the records' cycle of rows held before a chunk is written), the RSS at the last
+frame and its maximum after frame 500, the growth over the reference to the last frame and to that
+maximum (PASS/FAIL on the growth to the last frame), the split between the command's own process
+and its children, and the RSS at every tenth of the frames. Only the PASS/FAIL lines judge; the
+exit code is 0 either way.
 
 RSS is psutil's, summed over the process and its children (recursive), sampled every 0.5 s on a
 thread; only the samples taken while frames were processed count (not the imports before, nor
@@ -20,11 +22,12 @@ points are most of it, the same every frame). The commands are subprocesses, as 
     python benchmarks/bench_memory.py [--work DIR] [--frames 10000] [--keep]
 
 The recording (`rrtrack sim case4 --sensor vlp-16 --duration 1000`: two people walking round an
-office, 10 Hz, 28,700 points a sweep; 4.5 GB for 10,000 frames, 0.46 MB a frame) is made in
---work, or reused from there (about 5 minutes to make). The run's outputs are about as large again
-each (run.mcap 4.6 GB, run.rrd and the replay's .rrd 4 GB each at 10,000 frames): they are deleted
-at the end unless --keep. Without --work a temporary folder is used. `--frames 2000` is a shorter
-check (frame 500 is then its warm-up point too; at most a quarter of the frames).
+office, 10 Hz, 28,700 points a sweep; 4.55 GB for 10,000 frames, 0.46 MB a frame) is made in
+--work, or reused from there (about 5 minutes to make). The outputs are as large (10,000 frames:
+run.mcap 4.8 GB, run.rrd and the replay's .rrd 3.6 GB each); they are deleted at the end unless
+--keep. Without --work a temporary folder is used. `--frames 2000` is a shorter check (its warm-up
+is then 500 frames too: at most a quarter of the frames). A 10,000-frame check takes about 5
+minutes on 2 CPUs (run ~3 min at ~55 frames/s, replay ~1.5 min).
 """
 
 from __future__ import annotations
@@ -137,8 +140,8 @@ def file_size(path: Path) -> Callable[[], float | None]:
 
 def measure(name: str, cmd: list[str], frames: int, progress: Callable[[], float | None],
             to_frame: Callable[[float], float]) -> dict[str, object]:
-    """Run `cmd` to its end under a `TreeSampler`: RSS at the warm-up frame, at the last frame, the max
-    between, and at every tenth of the frames. `to_frame` turns a progress value into a frame (called
+    """Run `cmd` to its end under a `TreeSampler`: the most RSS up to the warm-up frame, RSS at the last
+    frame, the max after the warm-up, and at every tenth of the frames. `to_frame` turns a progress value into a frame (called
     once the command ended, when the size of its whole output is known)."""
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -154,8 +157,11 @@ def measure(name: str, cmd: list[str], frames: int, progress: Callable[[], float
     if not running:
         raise RuntimeError(f"{name}: no RSS sample taken while it ran")
     warm = min(WARM_FRAMES, frames // 4)
-    after = [s for f, s in running if f >= warm] or [running[-1][1]]
-    at_warm, end = after[0], after[-1]
+    # The reference: the most the first `warm` frames took (a sample at frame 500 alone would fall
+    # anywhere in the records' cycle of pending rows); growth is what the run took beyond it.
+    first = [s for f, s in running if f <= warm] or [running[0][1]]
+    after = [s for f, s in running if f > warm] or [running[-1][1]]
+    at_warm, end = max(first, key=lambda s: s.total), after[-1]
     peak = max(after, key=lambda s: s.total)
     profile = [next((s.total for f, s in running if f >= frames * k / 10), end.total) for k in range(1, 10)] + [end.total]
     return {"name": name, "wall": wall, "frames": frames, "warm": warm, "samples": len(running), "at_warm": at_warm,
@@ -173,7 +179,7 @@ def report(r: dict[str, object]) -> None:
     print(f"{r['name']}: {r['frames']} frames in {r['wall']:.0f} s ({r['frames'] / r['wall']:.1f} frames/s), "  # type: ignore[operator]
           f"{r['samples']} samples")
     print(f"  {'RSS MB':<26}{'tree':>8}{'own':>9}{'children':>9}")
-    for label, s in ((f"at frame {r['warm']} ({at_warm.t:.0f} s)", at_warm), (f"at the end ({end.t:.0f} s)", end),
+    for label, s in ((f"max to frame {r['warm']} ({at_warm.t:.0f} s)", at_warm), (f"at the end ({end.t:.0f} s)", end),
                      (f"max after frame {r['warm']} ({peak.t:.0f} s)", peak)):
         print(f"  {label:<26}{_mb(s.total)}{_mb(s.own):>9}{_mb(s.children):>9}")
     print(f"  growth after frame {r['warm']}: {r['growth']:+.1%} to the end, {r['peak_growth']:+.1%} to the max")
@@ -216,7 +222,7 @@ def main() -> int:
         print()
         for r in (run, replay):
             growth = float(r["growth"])  # type: ignore[arg-type]
-            print(f"{'PASS' if growth <= TARGET_GROWTH else 'FAIL'}: {r['name']}: RSS {growth:+.1%} from frame {r['warm']} "
+            print(f"{'PASS' if growth <= TARGET_GROWTH else 'FAIL'}: {r['name']}: RSS {growth:+.1%} after frame {r['warm']} "
                   f"to the end (max {float(r['peak_growth']):+.1%}; target <= {TARGET_GROWTH:.0%})")  # type: ignore[arg-type]
     return 0
 

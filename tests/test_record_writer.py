@@ -168,18 +168,19 @@ def test_the_channel_carries_arrays_equal_and_big_ones_whole() -> None:
     channel.close()
 
 
-def test_the_archive_s_zstd_level_changes_only_the_compression(results: list, tmp_path: Path,
-                                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    """The default (level 3, one context) writes the bytes of the mcap library's own compression; another
-    level writes other bytes holding the same messages (channel, times, sequence, data)."""
+def test_the_archive_s_zstd_options_change_only_the_compression(results: list, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """Level 3 (one context) writes the bytes of the mcap library's own compression; the default
+    (`ZSTD_PARAMS`) and another level write other bytes holding the same messages (channel, times,
+    sequence, data), the default within 2 % of level 3's size."""
     from contextlib import nullcontext
 
     from mcap.reader import make_reader
 
     import rrtrack.sinks.archive.writer as archive_writer
 
-    ours, fast, library = tmp_path / "ours.mcap", tmp_path / "fast.mcap", tmp_path / "library.mcap"
-    for path, level in ((ours, None), (fast, 1)):
+    ours, three, fast, library = (tmp_path / f"{n}.mcap" for n in ("ours", "three", "fast", "library"))
+    for path, level in ((ours, None), (three, 3), (fast, 1)):
         with McapArchiveSink(path, recording_id="r", **({} if level is None else {"zstd_level": level})) as sink:
             for r in results:
                 sink.write(r)
@@ -193,6 +194,7 @@ def test_the_archive_s_zstd_level_changes_only_the_compression(results: list, tm
             return [(ch.topic, m.log_time, m.publish_time, m.sequence, m.data)
                     for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
 
-    assert ours.read_bytes() == library.read_bytes()
-    assert fast.read_bytes() != library.read_bytes()
-    assert messages(fast) == messages(library)
+    assert three.read_bytes() == library.read_bytes()
+    assert fast.read_bytes() != library.read_bytes() and ours.read_bytes() != library.read_bytes()
+    assert messages(fast) == messages(library) and messages(ours) == messages(library)
+    assert ours.stat().st_size <= 1.02 * library.stat().st_size

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 import time
 import types
 from collections import defaultdict
@@ -52,11 +53,15 @@ from rrtrack.types import FrameResult
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _ROS_CODE = {"i1": 1, "u1": 2, "i2": 3, "u2": 4, "i4": 5, "u4": 6, "f4": 7, "f8": 8}
-#: zstd level of the archive's chunks: the mcap writer's own (`zstandard.compress`, level 3), from
-#: one context reused instead of one per chunk, so the bytes are the same. Lower levels are faster
-#: but not smaller everywhere (level 2: 1 % smaller on OS1-32 frames, 5.6 % larger on VLP-16
-#: ones); benchmarks/bench_logging.py prints the levels' time and size on the benchmark's chunks.
-ZSTD_LEVEL = 3
+#: zstd of the archive's chunks: level 3's strategy (double fast) with smaller tables (hash 2^12,
+#: chain 2^15 entries: they stay in cache), 5-byte matches and a 1 MiB window (a chunk is a frame).
+#: On the chunks of six recordings (simulated OS1-32 and VLP-16; real VLP-16 seq C, OS1-128, OS0-32,
+#: VLP-32C) it takes 0.73x the time of level 3 (median) for 1.002x its size (at most 1.005x):
+#: ~1.7 ms a frame less on OS1-32. Levels 1 and 2 are faster still but 5-7 % larger on VLP-16
+#: frames. `zstd_level=N` compresses at level N instead (level 3 writes the mcap library's own
+#: bytes); benchmarks/bench_logging.py prints these options' time and size on its chunks.
+ZSTD_PARAMS = {"strategy": 2, "window_log": 20, "chain_log": 15, "hash_log": 12, "search_log": 1, "min_match": 5,
+               "target_length": 0}
 # bytes_per_stage names the scene topics by the view drawn: the svm method's object boxes are clusters.
 _STAGE_OF_TOPIC = {"voting": STAGE_OF_TOPIC, "svm": SVM_STAGE_OF_TOPIC}
 
@@ -79,7 +84,7 @@ class McapArchiveSink:
             and replay needs `source` to find the clouds.
         input_topic: topic of the input cloud (keep the recording's own, e.g. `/ouster/points`).
         compression: chunk compression, "zstd", "lz4" or "none".
-        zstd_level: the zstd level (`ZSTD_LEVEL` by default).
+        zstd_level: a zstd level instead of `ZSTD_PARAMS` (3: the mcap library's own compression).
         frames_per_chunk: frames per chunk; the chunk is closed and the file flushed after that
             many frames (1: a crash loses at most the frame being written).
         recording_id: the Rerun recording id of the live run, stored so a replay can write the
@@ -104,7 +109,7 @@ class McapArchiveSink:
         keep_input: bool = True,
         input_topic: str = "/points",
         compression: Literal["zstd", "lz4", "none"] = "zstd",
-        zstd_level: int = ZSTD_LEVEL,
+        zstd_level: int | None = None,
         frames_per_chunk: int = 1,
         recording_id: str = "",
         source: Source | None = None,
@@ -294,10 +299,13 @@ class McapArchiveSink:
         self.close()
 
 
-def _zstd_module(level: int) -> Any:
-    """What the mcap writer takes for the `zstandard` module: `compress` at `level`, one context reused."""
+def _zstd_module(level: int | None) -> Any:
+    """What the mcap writer takes for the `zstandard` module: `compress` at `level` (None: `ZSTD_PARAMS`), one context reused."""
     import zstandard
 
+    if level is None:
+        return types.SimpleNamespace(compress=zstandard.ZstdCompressor(
+            compression_params=zstandard.ZstdCompressionParameters(**ZSTD_PARAMS)).compress)
     return types.SimpleNamespace(compress=zstandard.ZstdCompressor(level=level).compress)
 
 
@@ -317,7 +325,13 @@ def _chunks_compressed_by(zstd: Any) -> Iterator[None]:
 
 
 def _cloud_cdr(cloud: CloudBuffer, store: Any) -> bytes:
-    """A CloudBuffer as ROS 2 PointCloud2 CDR bytes (like `rrtrack.io.write.pointcloud2_cdr`)."""
+    """A CloudBuffer as ROS 2 PointCloud2 CDR bytes (like `rrtrack.io.write.pointcloud2_cdr`).
+
+    rosbags serialises the message around empty data; the data goes in here. `data` is the last
+    sequence of a PointCloud2 and only `is_dense` (a bool: no padding) follows it, so the message is
+    the stub up to data's length, the length, the data and the stub's last byte -- one copy of the
+    megabyte instead of three (rosbags' buffer, its bytes, the chunk's), the same bytes.
+    """
     types = store.types
     msg = types["sensor_msgs/msg/PointCloud2"](
         header=types["std_msgs/msg/Header"](
@@ -328,9 +342,14 @@ def _cloud_cdr(cloud: CloudBuffer, store: Any) -> bytes:
         fields=[types["sensor_msgs/msg/PointField"](name=f.name, offset=f.offset, datatype=_ROS_CODE[f.dtype], count=f.count)
                 for f in cloud.fields],
         is_bigendian=False, point_step=cloud.point_step, row_step=cloud.row_step,
-        data=np.frombuffer(cloud.data, np.uint8) if not isinstance(cloud.data, np.ndarray) else cloud.data, is_dense=False,
+        data=_NO_DATA, is_dense=False,
     )
-    return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/PointCloud2"))
+    stub = bytes(store.serialize_cdr(msg, "sensor_msgs/msg/PointCloud2"))
+    data = memoryview(cloud.data).cast("B")
+    return b"".join((stub[:-5], struct.pack("<I", data.nbytes), data, stub[-1:]))
+
+
+_NO_DATA = np.zeros(0, np.uint8)
 
 
 def _append_row(table: dict[str, list[int]], row: dict[str, int], frames: int) -> None:

@@ -106,26 +106,64 @@ def markdown(text: str) -> rr.TextDocument:
 
 
 class Series:
-    """Time series under stable entity paths: a path's style is logged once, static, before its first value."""
+    """Time series under stable entity paths: a path's style is logged once, static, before its first value.
 
-    def __init__(self, rec: rr.RecordingStream) -> None:
+    Batched (a file-only record), the values of each path are kept and sent as columns every
+    `batch_rows` frames and at `flush()`: the same rows on the same timelines as one `log` a value,
+    at a fraction of the cost (some 20 series a frame were 40 % of the .rrd writer's time: ~55 us a
+    `log` against ~1 us a value here). A live viewer gets each value as it comes.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, batch_rows: int = 0) -> None:
         self.rec = rec
         self._styled: set[str] = set()
+        self._batch_rows = batch_rows
+        self._at: tuple[int, int] = (-1, 0)  # the frame and its stamp (ns) the next values belong to
+        self._pending: dict[str, tuple[list[int], list[int], list[float]]] = {}
+        self._rows = 0
+
+    def at(self, frame: int, stamp_ns: int) -> None:
+        """The frame (sequence) and sensor time (ns) of the values that follow: the sink's `set_time`."""
+        if self._batch_rows and frame != self._at[0]:
+            self._rows += 1
+            if self._rows > self._batch_rows:
+                self.flush()
+                self._rows = 1
+        self._at = (frame, stamp_ns)
 
     def line(self, path: str, value: float, *, color: tuple[int, int, int] | None = None) -> None:
         """One value of a line series named after the path's last part."""
         if path not in self._styled:
             name = path.rsplit("/", 1)[-1]
             self._style(path, rr.SeriesLines(names=name) if color is None else rr.SeriesLines(names=name, colors=[color]))
-        # from_fields logs the same component as Scalars(value) at a third of the cost (measured
-        # 60 against 170 us a call; some 20 series a frame).
-        self.rec.log(path, rr.Scalars.from_fields(scalars=[value]))
+        self._value(path, value)
 
     def marker(self, path: str, value: float, style: rr.SeriesPoints) -> None:
         """One value of a series drawn as markers in `style`."""
         if path not in self._styled:
             self._style(path, style)
-        self.rec.log(path, rr.Scalars.from_fields(scalars=[value]))
+        self._value(path, value)
+
+    def flush(self) -> None:
+        """Send the values kept so far (batched only), path by path in the order first seen."""
+        pending, self._pending = self._pending, {}
+        for path, (frames, stamps, values) in pending.items():
+            self.rec.send_columns(
+                path,
+                indexes=[rr.TimeColumn("frame", sequence=frames),
+                         rr.TimeColumn("sensor_time", timestamp=np.array(stamps, "datetime64[ns]"))],
+                columns=rr.Scalars.columns(scalars=np.array(values, np.float64)))
+
+    def _value(self, path: str, value: float) -> None:
+        if not self._batch_rows:
+            # from_fields logs the same component as Scalars(value) at a third of the cost (measured
+            # 60 against 170 us a call).
+            self.rec.log(path, rr.Scalars.from_fields(scalars=[value]))
+            return
+        frames, stamps, values = self._pending.setdefault(path, ([], [], []))
+        frames.append(self._at[0])
+        stamps.append(self._at[1])
+        values.append(value)
 
     def _style(self, path: str, style: rr.SeriesLines | rr.SeriesPoints) -> None:
         self._styled.add(path)

@@ -70,28 +70,30 @@ from rrtrack.types import POINT_BYTES, FrameResult
 VIEWS: dict[str, type[VotingView] | type[SvmView]] = {VotingView.kind: VotingView, SvmView.kind: SvmView}
 _NEVER_S = 365 * 24 * 3600.0  # a batcher tick that never fires during a run
 # A file-only record's chunks: at most this many rows (frames) of one entity, at most this many
-# bytes (the SDK's estimate), so that memory stays flat over a long run. rerun-sdk 0.41; measured
-# as the RSS of `rrtrack replay` of a 10,000-frame VLP-16 case4 archive into an .rrd (and of
-# the run's process tree, `benchmarks/bench_memory.py`), from frame 500 to the end:
+# bytes (the SDK's estimate), so that memory stays flat over a long run. rerun-sdk 0.41; RSS growth
+# after the first 500 frames of 10,000 (VLP-16 case4, `benchmarks/bench_memory.py`):
 # * The batcher keeps one accumulator per entity and, with no tick, flushed one only at 2 MiB of
 #   *estimated* payload. The small entities (a Scalars per stage, the boxes and AnyValues of the
 #   objects and votes, the tracks, the text) log a few hundred estimated bytes a frame, so they
 #   stayed pending for thousands of frames, and a pending row costs far more than its estimate
 #   (~1.5 kB per component array: 48 kB for the objects' boxes + 28 AnyValues, 1.8 kB for a
-#   Scalars; ~0.25 MB a frame in all). That was the growth: replay +110 MB (+22 %, max +35 %),
-#   run +23 % at its max. The row cap bounds every accumulator (~0.25 MB x _FLUSH_NUM_ROWS once).
-# * The FileSink keeps the RRD footer's manifest until the file closes: a row per chunk over
-#   every entity x component x timeline column, ~8 kB a chunk here, so memory grows with the
-#   chunks written. 100-row, 2 MiB chunks (5,300 in 10,000 frames): +47 MB; 200-row, 8 MiB
-#   (~20 frames of the raw scan a chunk; 2,100 chunks): ~17 MB at that rate. Larger ones hold
-#   more pending (300 rows with 32 or 64 MiB, 500 rows: measured worse). Without the footer
+#   Scalars; ~0.25 MB a frame in all). The row cap bounds every accumulator (~0.25 MB x
+#   _FLUSH_NUM_ROWS, reached once).
+# * The FileSink keeps the RRD footer's manifest until the file closes: a row per chunk over every
+#   entity x component x timeline column, ~8 kB a chunk here, so memory grows with the chunks
+#   written: 100-row, 2 MiB chunks (5,300 in 10,000 frames) +47 MB; 200-row, 8 MiB (~20 frames of
+#   the raw scan a chunk; 2,100 chunks) ~17 MB at that rate. Larger ones hold more pending (300
+#   rows with 32 or 64 MiB, 500 rows: measured worse). Without the footer
 #   (`FileSink(write_footer=False)`) nothing is kept (+0.2 %), but `rerun rrd verify` rejects the
 #   file ("Missing RRD footer") and the viewer cannot page a large record in by its index: that
 #   choice (`footer=False`, for a live run that never ends) is left to the caller.
-# With both caps: replay +12.6 %, run +8.5 % at its max (its MCAP archive alone: +6 %). The rest
-# is the allocator (glibc arenas of the SDK's threads: MALLOC_ARENA_MAX=2 roughly halves it).
+# `rrtrack replay A.mcap --save X.rrd`: +25 % (max +48 %) before, +6 % (max +8 %) with these caps;
+# `rrtrack run` (process tree): +17 % (max +27 %) before, +7 % (max +8 %), its MCAP archive alone
+# +6 %. The rest is the allocator (glibc arenas of the SDK's threads; MALLOC_ARENA_MAX=2 flattens
+# a footer-less record).
 # Still cut by size and rows only, never by time: the same results give the same chunks.
 _FLUSH_NUM_ROWS = 200
+_FLUSH_NUM_BYTES = 8 * 1024 * 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,7 +157,7 @@ class RerunSink:
         # run. The caps keep memory flat over a long run (see _FLUSH_NUM_ROWS). A live viewer keeps
         # the default tick, for latency.
         batcher = None if spawn or serve_web else rr.ChunkBatcherConfig(
-            flush_tick=_NEVER_S, flush_num_rows=_FLUSH_NUM_ROWS)
+            flush_tick=_NEVER_S, flush_num_bytes=_FLUSH_NUM_BYTES, flush_num_rows=_FLUSH_NUM_ROWS)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
         # Wall-clock timelines would make two records of the same results differ, too.
         self.rec.set_log_time_enabled(False)
@@ -181,7 +183,9 @@ class RerunSink:
         # The default layout is the voting view's; a view with a layout of its own switches to it.
         self._auto_blueprint = blueprint is None
         self._log_static()
-        self._series = Series(self.rec)
+        # A file-only record gets its series in columns (same rows, see Series); a viewer live.
+        self._file_only = self.path is not None and not spawn and not serve_web
+        self._series = Series(self.rec, batch_rows=_FLUSH_NUM_ROWS if self._file_only else 0)
         self._views = {kind: view(self.rec, self._series) for kind, view in VIEWS.items()}
         self._kind: str | None = None  # the records kind seen last
         self._floor_from_sensor: np.ndarray | None = None
@@ -207,6 +211,7 @@ class RerunSink:
         """A live run's latency of this frame (last packet received -> every output written), on its timelines."""
         self.rec.set_time("frame", sequence=result.frame.index)
         self.rec.set_time("sensor_time", timestamp=np.datetime64(result.frame.stamp_ns, "ns"))
+        self._series.at(result.frame.index, result.frame.stamp_ns)
         self._series.line("stats/latency_ms", latency_ms, color=(255, 200, 60))
 
     def write(self, result: FrameResult) -> None:
@@ -216,6 +221,7 @@ class RerunSink:
         frame = result.frame
         rec.set_time("frame", sequence=frame.index)
         rec.set_time("sensor_time", timestamp=np.datetime64(frame.stamp_ns, "ns"))
+        self._series.at(frame.index, frame.stamp_ns)
 
         records = result.records
         if records is not None and records.kind != self._kind:
@@ -322,6 +328,7 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
+        self._series.flush()
         try:
             # Bounded: after its file writer failed (a full disk) the SDK's flush has been seen to wait forever.
             # Well within the record writer's 30 s to close (`rrtrack.sinks.writer.CLOSE_DEADLINE_S`), so
@@ -330,6 +337,10 @@ class RerunSink:
             self.rec.flush(timeout_sec=20.0)
         except RuntimeError as exc:  # a viewer closed mid-run: the file is still finished below
             warnings.warn(f"Rerun: {exc}", RuntimeWarning, stacklevel=2)
+            if self._file_only and "timed out" in str(exc).lower():
+                # Its file writer is gone (seen after a write past a file-size limit): disconnecting
+                # would wait on it for good. The record is left as written (cut by the caller).
+                return
         self.rec.disconnect()  # the file writer ends: the footer is written, or its write failed
         # A writer that failed on the last chunks (a file-size limit, a full disk: they are written
         # at this flush, up to _FLUSH_NUM_ROWS frames at once) says nothing to Python; no footer does.
