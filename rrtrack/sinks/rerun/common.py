@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -168,3 +169,89 @@ class Series:
     def _style(self, path: str, style: rr.SeriesLines | rr.SeriesPoints) -> None:
         self._styled.add(path)
         self.rec.log(path, style, static=True)
+
+
+class _Values:
+    """An arrow array as a component batch (what `ComponentColumn` partitions)."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: pa.Array) -> None:
+        self.array = array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class Rows:
+    """A recording stream whose per-frame rows are kept and sent as columns (a file-only record).
+
+    `log(path, ...)` takes what `RecordingStream.log` takes; the component batches of each entity
+    are kept, and every `max_rows` frames (or `max_bytes` of one entity's arrays) they go out as
+    one chunk a run of rows with the same components (`send_columns`): the same rows on the same
+    timelines as one `log` a row, at a fraction of the cost -- a `log` spends most of its time in
+    the SDK's batcher (~0.3 ms a call here, some 13 calls a frame), and every chunk written adds a
+    row to the .rrd footer's manifest, kept in memory to the end (~8 kB a chunk with the objects'
+    28 values: 40 MB in 5,000 VLP-16 frames with the SDK's 200-row chunks). Static rows and
+    everything else go to the stream at once. Not thread-safe, like the sink.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, max_rows: int, max_bytes: int) -> None:
+        self.rec = rec
+        self.max_rows = max_rows
+        self.max_bytes = max_bytes
+        self._frame: tuple[int, int] = (-1, 0)  # the frame (sequence) and its stamp (ns) of the rows that follow
+        # path -> [frames, stamps, rows (descriptors, arrays), bytes]
+        self._pending: dict[str, list[Any]] = {}
+
+    def at(self, frame: int, stamp_ns: int) -> None:
+        """The frame and sensor time (ns) of the rows that follow (the sink's `set_time`)."""
+        self._frame = (frame, stamp_ns)
+
+    def log(self, path: str, *entities: Any, static: bool = False) -> None:
+        if static:
+            self.rec.log(path, *entities, static=True)
+            return
+        batches = [b for e in entities for b in (e.as_component_batches() if isinstance(e, rr.AsComponents) else e)]
+        row = tuple((b.component_descriptor(), b.as_arrow_array()) for b in batches)
+        entry = self._pending.get(path)
+        if entry is None:
+            entry = self._pending[path] = [[], [], [], 0]
+        elif entry[0][-1] == self._frame[0]:  # a second row of this entity in this frame: in order, alone
+            self._send(path, entry)
+            entry = self._pending[path] = [[], [], [], 0]
+        entry[0].append(self._frame[0])
+        entry[1].append(self._frame[1])
+        entry[2].append(row)
+        entry[3] += sum(a.nbytes for _, a in row)
+        if len(entry[0]) >= self.max_rows or entry[3] >= self.max_bytes:
+            self._send(path, self._pending.pop(path))
+
+    def flush(self) -> None:
+        """Send every row kept, entity by entity in the order first logged."""
+        pending, self._pending = self._pending, {}
+        for path, entry in pending.items():
+            self._send(path, entry)
+
+    def __getattr__(self, name: str) -> Any:  # set_time, send_blueprint, flush of the stream, ...
+        return getattr(self.rec, name)
+
+    def _send(self, path: str, entry: list[Any]) -> None:
+        frames, stamps, rows, _ = entry
+        start = 0
+        for end in range(1, len(rows) + 1):  # runs of rows with the same components
+            if end < len(rows) and [d for d, _ in rows[end]] == [d for d, _ in rows[start]]:
+                continue
+            run = rows[start:end]
+            columns = []
+            for k, (descriptor, _) in enumerate(run[0]):
+                arrays = [r[k][1] for r in run]
+                offsets = np.zeros(len(arrays) + 1, np.int32)
+                np.cumsum([len(a) for a in arrays], out=offsets[1:])
+                columns.append(rr.ComponentColumn(descriptor, _Values(pa.concat_arrays(arrays)), offsets=offsets))
+            self.rec.send_columns(
+                path,
+                indexes=[rr.TimeColumn("frame", sequence=frames[start:end]),
+                         rr.TimeColumn("sensor_time", timestamp=np.array(stamps[start:end], "datetime64[ns]"))],
+                columns=columns)
+            start = end

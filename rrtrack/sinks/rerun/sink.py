@@ -57,6 +57,7 @@ from rrtrack.sinks.rerun.common import (
     TRACK,
     VEILED,
     Z3,
+    Rows,
     Series,
     arr,
     no_boxes,
@@ -69,29 +70,25 @@ from rrtrack.types import POINT_BYTES, FrameResult
 # The view of each records kind.
 VIEWS: dict[str, type[VotingView] | type[SvmView]] = {VotingView.kind: VotingView, SvmView.kind: SvmView}
 _NEVER_S = 365 * 24 * 3600.0  # a batcher tick that never fires during a run
-# A file-only record's chunks: at most this many rows (frames) of one entity, at most this many
-# bytes (the SDK's estimate), so that memory stays flat over a long run. rerun-sdk 0.41; RSS growth
-# after the first 500 frames of 10,000 (VLP-16 case4, `benchmarks/bench_memory.py`):
-# * The batcher keeps one accumulator per entity and, with no tick, flushed one only at 2 MiB of
-#   *estimated* payload. The small entities (a Scalars per stage, the boxes and AnyValues of the
-#   objects and votes, the tracks, the text) log a few hundred estimated bytes a frame, so they
-#   stayed pending for thousands of frames, and a pending row costs far more than its estimate
-#   (~1.5 kB per component array: 48 kB for the objects' boxes + 28 AnyValues, 1.8 kB for a
-#   Scalars; ~0.25 MB a frame in all). The row cap bounds every accumulator (~0.25 MB x
-#   _FLUSH_NUM_ROWS, reached once).
-# * The FileSink keeps the RRD footer's manifest until the file closes: a row per chunk over every
-#   entity x component x timeline column, ~8 kB a chunk here, so memory grows with the chunks
-#   written: 100-row, 2 MiB chunks (5,300 in 10,000 frames) +47 MB; 200-row, 8 MiB (~20 frames of
-#   the raw scan a chunk; 2,100 chunks) ~17 MB at that rate. Larger ones hold more pending (300
-#   rows with 32 or 64 MiB, 500 rows: measured worse). Without the footer
-#   (`FileSink(write_footer=False)`) nothing is kept (+0.2 %), but `rerun rrd verify` rejects the
-#   file ("Missing RRD footer") and the viewer cannot page a large record in by its index: that
-#   choice (`footer=False`, for a live run that never ends) is left to the caller.
-# `rrtrack replay A.mcap --save X.rrd`: +25 % (max +48 %) before, +6 % (max +8 %) with these caps;
-# `rrtrack run` (process tree): +17 % (max +27 %) before, +7 % (max +8 %), its MCAP archive alone
-# +6 %. The rest is the allocator (glibc arenas of the SDK's threads; MALLOC_ARENA_MAX=2 flattens
-# a footer-less record).
-# Still cut by size and rows only, never by time: the same results give the same chunks.
+# A file-only record's chunks, so that memory stays flat over a long run and logging is cheap
+# (rerun-sdk 0.41; RSS measured with `benchmarks/bench_memory.py`, VLP-16 case4):
+# * Every per-frame row goes through `Rows`: kept as arrow arrays and sent as columns, one chunk
+#   per entity every _COLUMN_ROWS frames or _COLUMN_BYTES of its arrays, whichever comes first.
+#   The FileSink keeps the RRD footer's manifest until the file closes, a row per chunk over every
+#   component x timeline column (~8 kB a chunk for the objects' 28 values), so memory grows with
+#   the chunks written; fewer chunks of the many-valued entities, less growth: a 5,000-frame
+#   .rrd grew 45 MB with the SDK's batcher cut at 200 rows, 26 MB with these. The bytes cap bounds
+#   what is kept (the raw scan, the segments and voxels: a few frames a chunk).
+# * What still goes to the SDK's batcher (transforms, text logs) is cut at _FLUSH_NUM_ROWS rows or
+#   _FLUSH_NUM_BYTES: with no tick, the batcher flushed an entity only at 2 MiB of *estimated*
+#   payload, and a pending row costs far more than its estimate (~1.5 kB per component array).
+# * Without the footer (`FileSink(write_footer=False)`) nothing is kept (+0.9 % over 5,000
+#   frames), but `rerun rrd verify` rejects the file ("Missing RRD footer") and the viewer cannot
+#   page a large record in by its index: that choice (`footer=False`, for a live run that never
+#   ends) is left to the caller.
+# Cut by size and rows only, never by time: the same results give the same chunks.
+_COLUMN_ROWS = 500
+_COLUMN_BYTES = 2 * 1024 * 1024
 _FLUSH_NUM_ROWS = 200
 _FLUSH_NUM_BYTES = 8 * 1024 * 1024
 
@@ -183,10 +180,13 @@ class RerunSink:
         # The default layout is the voting view's; a view with a layout of its own switches to it.
         self._auto_blueprint = blueprint is None
         self._log_static()
-        # A file-only record gets its series in columns (same rows, see Series); a viewer live.
+        # A file-only record gets its per-frame rows in columns (the same rows, see Rows and Series);
+        # a viewer gets them live.
         self._file_only = self.path is not None and not spawn and not serve_web
-        self._series = Series(self.rec, batch_rows=_FLUSH_NUM_ROWS if self._file_only else 0)
-        self._views = {kind: view(self.rec, self._series) for kind, view in VIEWS.items()}
+        self._rows = Rows(self.rec, max_rows=_COLUMN_ROWS, max_bytes=_COLUMN_BYTES) if self._file_only else None
+        self._out: Any = self._rows if self._rows is not None else self.rec
+        self._series = Series(self.rec, batch_rows=_COLUMN_ROWS if self._file_only else 0)
+        self._views = {kind: view(self._out, self._series) for kind, view in VIEWS.items()}
         self._kind: str | None = None  # the records kind seen last
         self._floor_from_sensor: np.ndarray | None = None
         self._learning = False
@@ -222,6 +222,8 @@ class RerunSink:
         rec.set_time("frame", sequence=frame.index)
         rec.set_time("sensor_time", timestamp=np.datetime64(frame.stamp_ns, "ns"))
         self._series.at(frame.index, frame.stamp_ns)
+        if self._rows is not None:
+            self._rows.at(frame.index, frame.stamp_ns)
 
         records = result.records
         if records is not None and records.kind != self._kind:
@@ -268,12 +270,12 @@ class RerunSink:
                 cls[seg_idx] = IN_OBJECT
                 if m.person is not None and m.person.any():
                     cls[seg_idx[m.person[seg_obj]]] = ON_PERSON
-        self.rec.log("world/sensor/points", rr.Points3D(frame.points_xyz, class_ids=cls, radii=[0.012]))
+        self._out.log("world/sensor/points", rr.Points3D(frame.points_xyz, class_ids=cls, radii=[0.012]))
         segments = view.segments(frame, records, seg_idx, seg_obj) if seg_idx.size else no_points()
-        self.rec.log("world/sensor/segments", segments)
+        self._out.log("world/sensor/segments", segments)
 
     def _log_tracks(self, result: FrameResult) -> None:
-        rec = self.rec
+        rec = self._out
         tracks = result.tracks
         t = len(tracks)
         if t == 0:
@@ -329,6 +331,8 @@ class RerunSink:
             return
         self._closed = True
         self._series.flush()
+        if self._rows is not None:
+            self._rows.flush()
         try:
             # Bounded: after its file writer failed (a full disk) the SDK's flush has been seen to wait forever.
             # Well within the record writer's 30 s to close (`rrtrack.sinks.writer.CLOSE_DEADLINE_S`), so
