@@ -17,8 +17,9 @@ redesign of issue 11 (commit 5528930) with
 
     PYTHONPATH=<that tree> python tests/behaviour_digest.py --write tests/data/behaviour_digests.json
 
-so `tests/test_behaviour_unchanged.py` shows, not claims, that the redesign kept behaviour.
-Run the same command on any tree to compare it with another.
+so `tests/test_behaviour_unchanged.py` shows, not claims, that the redesign kept behaviour; they
+were remade with the same command for issue 15's intended changes of the voting tracker (see
+that test). Run the same command on any tree to compare it with another.
 """
 
 from __future__ import annotations

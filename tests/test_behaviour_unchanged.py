@@ -1,10 +1,15 @@
-"""The redesign kept behaviour: tracks.csv, the archive's records and the .rrd content equal the digests made before it.
+"""Behaviour is kept: tracks.csv, the archive's records and the .rrd content equal the committed digests.
 
-The digests in `tests/data/behaviour_digests.json` were made on commit 5528930 (before issue
-11's redesign) by `tests/behaviour_digest.py`, for each method on three recordings: simulated
-case 4 seen by an OS1-32 (MCAP) and by a VLP-16 (ROS 1 bag), 10 s each, and the real Jaemin
-seq A capture (skipped when ../shared/data is absent). Stage milliseconds are frozen at 0 for
-the comparison; every other value on the record is compared exactly.
+The digests in `tests/data/behaviour_digests.json` were first made on commit 5528930 (before
+issue 11's redesign), which this test showed the redesign kept, by `tests/behaviour_digest.py`,
+for each method on three recordings: simulated case 4 seen by an OS1-32 (MCAP) and by a VLP-16
+(ROS 1 bag), 10 s each, and the real Jaemin seq A capture (skipped when ../shared/data is absent).
+They were remade once on purpose, for issue 15 (the tracker's appearance cost and last-seen
+reacquisition, the pairs' cost terms on the record): the voting and hybrid outputs changed;
+the svm method's only in the archive's JSON schemas of Association and Votes (new fields), its
+tracks, .rrd and summary stayed equal. Records written faster since (issue 14: the .rrd's rows
+as columns, the archive's zstd) kept them. Stage milliseconds are frozen at 0 for the
+comparison; every other value on the record is compared exactly.
 """
 
 from __future__ import annotations

@@ -198,7 +198,8 @@ class VotingMethod(Method):
         return segment(voxels, roi_pts, voxel_size_m=self.config.voxels.size_m, vertical_step_rad=geometry.vertical_step_rad,
                        min_voxels=s.min_voxels, min_points=s.min_points, intensity_sigmas=s.intensity_sigmas,
                        intensity_floor=s.intensity_floor, split_min_major_m=s.split_min_major_m,
-                       split_bin_m=s.split_bin_m, split_valley_ratio=s.split_valley_ratio)
+                       split_bin_m=s.split_bin_m, split_valley_ratio=s.split_valley_ratio,
+                       attach_fragments=s.attach_fragments)
 
     def _classify(self, objects: Objects, voxels: Voxels, scan: ScanPoints, roi_index: np.ndarray,
                   roi_pts: np.ndarray) -> Votes:
@@ -221,8 +222,11 @@ class VotingMethod(Method):
         from_start = evidence.on_learning_person(objects, row, col, bg.person_while_learning if bg.learned else None)
         moving = evidence.moving(objects, row, col, scan.range_m[roi_index], self._recent_images, cfg.tracking,
                                  neighbour_cols=cfg.background.neighbour_cols)
+        intensity = frame.intensity[roi_index] if frame.intensity is not None else None
+        looks = evidence.appearance(objects, scan.pts[roi_index, 2], intensity)
         dets = evidence.detections(objects, votes, cfg.tracking, vertical_step_rad=geometry.vertical_step_rad,
-                                   moving=moving, needs_motion=needs_motion, there_from_start=from_start)
+                                   moving=moving, needs_motion=needs_motion, there_from_start=from_start,
+                                   appearance=looks)
         scene = evidence.OcclusionScene(scan.pts, floor.sensor_height_m)
         return self.tracker.update(dets, frame.stamp_ns, learning=learning, scene=scene)
 

@@ -3,6 +3,9 @@
 * **shape** -- a strict model of an upright person: height above the floor, footprint and
   proportions. It knows the sensor's vertical field of view, so a person whose head or legs
   fall outside the beams at close range is judged on the part the beams can see (paper 2.1).
+  An object the upright model rejects may still pass as a seated person (head 1.05-1.6 m
+  above the floor, a body as deep as the chair and knees, not a sheet): people sit at desks
+  and counters from the first scan on, and a chair alone is lower than a seated head.
 * **normals** -- wall-like surfaces: an object whose voxel normals all point one horizontal way
   and whose points lie on a thin vertical slab is a wall or division; one whose normals point
   up is a table top or a floor patch.
@@ -45,6 +48,23 @@ class ShapeParams:
     min_height_ratio: float = 1.5
     min_window_share: float = 0.6
     chop_tolerance_m: float = 0.12
+    # A seated person (the chair counts with them): the head of a seated adult (1.55-1.95 m) is
+    # 1.2-1.45 m above the floor (seat 0.46 m + sitting height ~0.5 x stature); measured in the
+    # simulated sitting cases 1.15-1.40 m at the highest return (one beam below the head at
+    # worst), while an office chair's backrest tops out near 1.0 m. Seat, thighs and knees make
+    # the body as deep as 0.85 m (measured 0.77-0.86 with the chair); the upper body is a
+    # volume (thickness 0.10-0.14 m measured), never a sheet like a chair back or a panel.
+    # Off by default: alone it finds no sitter (simulated sitting_still F1 0 either way: a track
+    # born while the background is learned is reported only once it moves or stands upright, and
+    # that release rule has no seated form yet), and it let one more false person through in
+    # non_person_motion (OS1-32 seed 1: F1 0.951 with it, 0.981 without).
+    seated: bool = False
+    seated_min_top_m: float = 1.05
+    seated_max_top_m: float = 1.6
+    seated_max_bottom_m: float = 0.6
+    seated_min_height_m: float = 0.6
+    seated_max_major_m: float = 1.1
+    seated_min_thickness_m: float = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,6 +113,8 @@ class Votes:
         hidden_side_share, hidden_below_share: float32 (M,) occluded share of the boundary.
         completed_bottom_m: float32 (M,) the bottom the shade classifier judged.
         reasons: tuple of M strings: why the shape model said no (empty when it said yes).
+        seated: bool (M,) the extents fit the seated model (a person with their chair, whatever
+            the upright model said); None on records archived before it existed.
     """
 
     shape: np.ndarray
@@ -114,6 +136,7 @@ class Votes:
     hidden_below_share: np.ndarray
     completed_bottom_m: np.ndarray
     reasons: tuple[str, ...]
+    seated: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.label.shape[0])
@@ -122,8 +145,13 @@ class Votes:
 def shape_test(
     top: np.ndarray, bottom: np.ndarray, major: np.ndarray, minor: np.ndarray, thickness: np.ndarray,
     window_top: np.ndarray, window_bottom: np.ndarray, model: ShapeParams,
-) -> tuple[np.ndarray, list[str]]:
-    """The strict person model on (possibly completed) extents; returns votes and reasons."""
+) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The strict person model on (possibly completed) extents, upright or else seated.
+
+    Returns:
+        int8 votes, the upright model's reasons (empty where either model passed), and bool
+        where the seated model fits (whatever the upright one said).
+    """
     tol = model.chop_tolerance_m
     chopped_top = top >= window_top - tol
     chopped_bottom = (bottom <= window_bottom + tol) & (window_bottom > 0.05)
@@ -150,7 +178,25 @@ def shape_test(
         for i in np.flatnonzero(~passed & ok):
             reasons[i] = text.format(t=float(value_b[i]), v=float(limit_b[i]))
         ok &= passed
-    return ok.astype(np.int8), reasons
+    seated = seated_test(top, bottom, major, minor, thickness, window_top, window_bottom, model)
+    for i in np.flatnonzero(seated):
+        reasons[i] = ""
+    return (ok | seated).astype(np.int8), reasons, seated
+
+
+def seated_test(
+    top: np.ndarray, bottom: np.ndarray, major: np.ndarray, minor: np.ndarray, thickness: np.ndarray,
+    window_top: np.ndarray, window_bottom: np.ndarray, model: ShapeParams,
+) -> np.ndarray:
+    """bool: the extents fit a seated person (with their chair), `ShapeParams.seated_*`."""
+    if not model.seated:
+        return np.zeros(top.shape[0], bool)
+    tol = model.chop_tolerance_m
+    height = top - bottom
+    return ((top >= np.minimum(model.seated_min_top_m, window_top - tol)) & (top <= model.seated_max_top_m)
+            & (bottom <= np.maximum(model.seated_max_bottom_m, window_bottom + tol))
+            & (height >= model.seated_min_height_m) & (major >= model.min_major_m) & (major <= model.seated_max_major_m)
+            & (minor <= model.max_minor_m) & (thickness >= model.seated_min_thickness_m))
 
 
 def classify(
@@ -192,7 +238,7 @@ def classify(
     major, minor = objects.major_m, objects.minor_m
 
     thickness = np.sqrt(np.maximum(np.linalg.eigvalsh(objects.cov.astype(np.float64))[:, 0], 0.0))
-    shape, reasons = shape_test(top, bottom, major, minor, thickness, window_top, window_bottom, shape_params)
+    shape, reasons, seated = shape_test(top, bottom, major, minor, thickness, window_top, window_bottom, shape_params)
     tol = shape_params.chop_tolerance_m
 
     # -- normals -----------------------------------------------------------------------------
@@ -229,7 +275,7 @@ def classify(
     shade = np.full(m, ABSTAIN, np.int8)
     if shaded.any():  # only shaded objects are judged again (most frames have none)
         k = np.flatnonzero(shaded)
-        shade_ok, _ = shape_test(top[k], completed_bottom[k], completed_major[k], minor[k], thickness[k], window_top[k],
+        shade_ok, _, _ = shape_test(top[k], completed_bottom[k], completed_major[k], minor[k], thickness[k], window_top[k],
                                  np.where(hidden_below[k], 0.0, window_bottom[k]).astype(np.float32), shape_params)
         shade[k] = shade_ok
 
@@ -245,7 +291,7 @@ def classify(
         box_share=box_share.astype(np.float32),
         thickness_m=thickness.astype(np.float32),
         hidden_side_share=side.astype(np.float32), hidden_below_share=below.astype(np.float32),
-        completed_bottom_m=completed_bottom, reasons=tuple(reasons),
+        completed_bottom_m=completed_bottom, reasons=tuple(reasons), seated=seated,
     )
 
 
@@ -288,4 +334,4 @@ def _empty() -> Votes:
     z = np.zeros(0, np.float32)
     i8 = np.zeros(0, np.int8)
     b = np.zeros(0, bool)
-    return Votes(i8, i8, i8, b, z, z, z, z, z, b, b, z, z, z, z, z, z, z, ())
+    return Votes(i8, i8, i8, b, z, z, z, z, z, b, b, z, z, z, z, z, z, z, (), b)

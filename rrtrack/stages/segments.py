@@ -31,6 +31,16 @@ class SegmentParams:
     split_min_major_m: float = 0.7
     split_bin_m: float = 0.05
     split_valley_ratio: float = 0.7
+    # Intensity keeps apart touching things of different materials, but it also cuts a body where
+    # skin meets the shirt: at range a head and shoulders are one or two voxels, a chain too small
+    # to be an object, and the body left behind is too short for the shape model (measured: the
+    # stander 7.6 m from an OS1-32 in sim crowd_of_eight, seed 0: top 1.13 m without the head, so
+    # never a person). A chain too small to be an object joins the object it touches.
+    # Off by default: it also joins a chair's piece to a person walking past (simulated following,
+    # VLP-16 seed 2: a 0.75 m chair then kept as a person for 16 s, F1 0.986 -> 0.868) and it
+    # gained little on its own (crowd_of_eight 0.891 -> 0.893: the stander's head it rejoins
+    # still leaves him under the upright model's 1.6 m at that range).
+    attach_fragments: bool = False
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -87,6 +97,7 @@ def segment(
     split_min_major_m: float = 0.0,
     split_bin_m: float = 0.05,
     split_valley_ratio: float = 0.5,
+    attach_fragments: bool = False,
 ) -> Objects:
     """Chain voxels into objects and measure each object.
 
@@ -101,6 +112,8 @@ def segment(
         intensity_floor: lower bound of the standard deviation used (sensor quantisation).
         split_min_major_m: objects at least this wide are searched for a cut between bodies
             (0 disables); split_bin_m / split_valley_ratio: the profile's bin and valley depth.
+        attach_fragments: a chain too small to be an object (cut off by the intensity rule)
+            joins the object whose voxels it touches most (`SegmentParams.attach_fragments`).
     """
     v = len(voxels)
     if v == 0:
@@ -118,6 +131,12 @@ def segment(
     point_chain = np.where(voxels.point_voxel >= 0, labels[np.maximum(voxels.point_voxel, 0)], -1)
     chain_points = np.bincount(point_chain[point_chain >= 0], minlength=n_chain)
     good = (chain_voxel_count >= min_voxels) & (chain_points >= min_points)
+    if attach_fragments and sd is not None and good.any() and not good.all():
+        labels = _attach_fragments(voxels.keys, span_z, labels, good)
+        chain_voxel_count = np.bincount(labels, minlength=n_chain)
+        point_chain = np.where(voxels.point_voxel >= 0, labels[np.maximum(voxels.point_voxel, 0)], -1)
+        chain_points = np.bincount(point_chain[point_chain >= 0], minlength=n_chain)
+        good = (chain_voxel_count >= min_voxels) & (chain_points >= min_points)
     remap = np.full(n_chain, -1, np.int32)
     remap[good] = np.arange(int(good.sum()), dtype=np.int32)
     voxel_object = remap[labels]
@@ -136,6 +155,45 @@ def segment(
             voxel_object = _voxel_object(voxels.point_voxel, point_object, v)
             objects = measure(points, point_object, voxel_object, m2)
     return objects
+
+
+def _attach_fragments(keys: np.ndarray, span_z: np.ndarray, labels: np.ndarray, good: np.ndarray) -> np.ndarray:
+    """Chain labels with every fragment chain (not `good`) merged into the good chain its voxels
+    touch most (the chaining neighbourhood, intensity ignored); fragments touching none stay."""
+    frag = np.flatnonzero(~good[labels])
+    kept = np.flatnonzero(good[labels])
+    if frag.size == 0 or kept.size == 0:
+        return labels
+    codes = _cell_codes(keys[kept])
+    order = np.argsort(codes, kind="stable")
+    sorted_codes = codes[order]
+    reach = int(span_z[frag].max())
+    offs = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in range(-reach, reach + 1)], np.int64)
+    nb = keys[frag].astype(np.int64)[:, None, :] + offs[None, :, :]  # (F, K, 3)
+    in_reach = np.abs(offs[None, :, 2]) <= span_z[frag][:, None]
+    q = _cell_codes(nb.reshape(-1, 3)).reshape(nb.shape[:2])
+    pos = np.minimum(np.searchsorted(sorted_codes, q), sorted_codes.size - 1)
+    hit = (sorted_codes[pos] == q) & in_reach
+    f_idx, k_idx = np.nonzero(hit)
+    if f_idx.size == 0:
+        return labels
+    frag_chain = labels[frag[f_idx]]
+    good_chain = labels[kept[order[pos[f_idx, k_idx]]]]
+    # The good chain with the most links from each fragment chain (ties: the lower label).
+    pairs, counts = np.unique(np.column_stack([frag_chain, good_chain]), axis=0, return_counts=True)
+    best: dict[int, tuple[int, int]] = {}
+    for (fc, gc), n in zip(pairs.tolist(), counts.tolist()):
+        if fc not in best or n > best[fc][0]:
+            best[fc] = (n, gc)
+    target = np.arange(labels.max() + 1)
+    for fc, (_, gc) in best.items():
+        target[fc] = gc
+    return target[labels].astype(np.int32)
+
+
+def _cell_codes(keys: np.ndarray) -> np.ndarray:
+    k = keys.astype(np.int64) + 1048576
+    return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
 
 
 def measure(points: np.ndarray, point_object: np.ndarray, voxel_object: np.ndarray, m: int) -> Objects:

@@ -31,7 +31,7 @@ import numpy as np
 from rrtrack.kernels.image import cone_counts, nearer_than_model
 from rrtrack.stages.classify import PERSON
 from rrtrack.stages.roi import inside_any
-from rrtrack.tracking.tracker import TrackerParams
+from rrtrack.tracking.tracker import APPEARANCE, TrackerParams
 from rrtrack.types import Boxes
 
 if TYPE_CHECKING:
@@ -85,6 +85,8 @@ class Detections:
         moving: bool (M,) seen moving this scan.
         needs_motion: bool (M,) on unknown background: no evidence of motion yet.
         there_from_start: bool (M,) on pixels a person covered while the background was learned.
+        appearance: float64 (M, len(APPEARANCE)) each object's appearance features, NaN where
+            unknown (`appearance`).
     """
 
     centers_xy: np.ndarray
@@ -96,6 +98,11 @@ class Detections:
     moving: np.ndarray
     needs_motion: np.ndarray
     there_from_start: np.ndarray
+    appearance: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.appearance is None:
+            object.__setattr__(self, "appearance", np.full((self.centers_xy.shape[0], len(APPEARANCE)), np.nan))
 
     def __len__(self) -> int:
         return int(self.centers_xy.shape[0])
@@ -103,14 +110,17 @@ class Detections:
     @classmethod
     def of(cls, centers_xy: np.ndarray, sizes_m: np.ndarray, person: np.ndarray, rescuable: np.ndarray | None = None, *,
            strong: np.ndarray | None = None, upright: np.ndarray | None = None, moving: np.ndarray | None = None,
-           needs_motion: np.ndarray | None = None, there_from_start: np.ndarray | None = None) -> Detections:
-        """Detections with the optional evidence defaulted: strong = person, the rest False."""
+           needs_motion: np.ndarray | None = None, there_from_start: np.ndarray | None = None,
+           appearance: np.ndarray | None = None) -> Detections:
+        """Detections with the optional evidence defaulted: strong = person, the rest False, appearance
+        from the sizes alone (top height and the larger horizontal extent)."""
         m = centers_xy.shape[0]
         none = np.zeros(m, bool)
         return cls(centers_xy, sizes_m, person, none if rescuable is None else rescuable,
                    person if strong is None else strong, none if upright is None else upright,
                    none if moving is None else moving, none if needs_motion is None else needs_motion,
-                   none if there_from_start is None else there_from_start)
+                   none if there_from_start is None else there_from_start,
+                   size_appearance(sizes_m) if appearance is None else appearance)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -139,8 +149,60 @@ class OcclusionScene:
         return {t.track_id: bool(c[0] >= 5 and c[1] >= 0.5 * c[0]) for t, c in zip(tracks, counts)}
 
 
+def size_appearance(sizes_m: np.ndarray) -> np.ndarray:
+    """float64 (M, len(APPEARANCE)) from box sizes alone (length, width, height): top height and the
+    larger horizontal extent; point density and intensity unknown (NaN)."""
+    sizes_m = np.asarray(sizes_m, np.float64).reshape(-1, 3)
+    out = np.full((sizes_m.shape[0], len(APPEARANCE)), np.nan)
+    out[:, 0] = sizes_m[:, 2]
+    out[:, 1] = sizes_m[:, :2].max(axis=1)
+    return out
+
+
+def appearance(objects: Objects, points_z_m: np.ndarray, intensity: np.ndarray | None) -> np.ndarray:
+    """float64 (M, len(APPEARANCE)): what stays the same about a person from scan to scan.
+
+    * top height (m): the highest return; stature, one beam gap at most below it;
+    * width (m): the extent along the object's major horizontal axis (a shoulder line, about
+      0.4-0.6 m; two people merged in one object are twice that);
+    * log point density: log(points x range^2) -- a spinning LiDAR puts about area / (range^2
+      x beam steps) points on a surface, so this is the visible area in sensor units: it drops
+      when a body is half hidden and doubles when two are merged;
+    * intensity contrast: log of the upper body's mean intensity over the lower body's (shirt
+      against trousers; a ratio, so the range falloff of a raw intensity cancels). NaN without
+      intensity or with fewer than 5 returns in either half.
+
+    Args:
+        objects: the scan's objects (`point_object` indexes the ROI points).
+        points_z_m: float (N,) the ROI points' heights above the floor.
+        intensity: float (N,) the ROI points' intensities, or None.
+    """
+    m = len(objects)
+    out = np.full((m, len(APPEARANCE)), np.nan)
+    if m == 0:
+        return out
+    out[:, 0] = objects.maxs[:, 2]
+    out[:, 1] = objects.major_m
+    out[:, 2] = np.log(np.maximum(objects.n_points, 1) * np.maximum(objects.range_m, 0.5) ** 2)
+    if intensity is not None:
+        sel = objects.point_object >= 0
+        obj = objects.point_object[sel]
+        z, value = points_z_m[sel], np.asarray(intensity, np.float64)[sel]
+        upper = z >= 0.55 * objects.maxs[obj, 2]  # torso and head above, legs below (about the hips)
+        sums, counts = [], []
+        for half in (upper, ~upper):
+            sums.append(np.bincount(obj[half], value[half], m))
+            counts.append(np.bincount(obj[half], minlength=m))
+        ok = (counts[0] >= 5) & (counts[1] >= 5)
+        mean_up = sums[0] / np.maximum(counts[0], 1)
+        mean_low = sums[1] / np.maximum(counts[1], 1)
+        out[ok, 3] = np.log((mean_up[ok] + 1.0) / (mean_low[ok] + 1.0))
+    return out
+
+
 def detections(objects: Objects, votes: Votes, params: TrackingParams, *, vertical_step_rad: float,
-               moving: np.ndarray, needs_motion: np.ndarray, there_from_start: np.ndarray | None = None) -> Detections:
+               moving: np.ndarray, needs_motion: np.ndarray, there_from_start: np.ndarray | None = None,
+               appearance: np.ndarray | None = None) -> Detections:
     """The tracker's view of a scan's objects and votes (module docstring)."""
     centers = objects.centroids[:, :2].astype(np.float64)
     if len(objects):
@@ -157,7 +219,8 @@ def detections(objects: Objects, votes: Votes, params: TrackingParams, *, vertic
                & (objects.maxs[:, 2] + beam_gap >= params.upright_min_top_m)
                & (votes.height_m >= params.upright_min_ratio * objects.major_m) & (votes.box_share < params.upright_max_box_share))
     return Detections(centers, sizes, votes.label, rescuable, (votes.shape == PERSON) & votes.label, upright, moving,
-                      needs_motion, np.zeros(len(objects), bool) if there_from_start is None else there_from_start)
+                      needs_motion, np.zeros(len(objects), bool) if there_from_start is None else there_from_start,
+                      appearance)
 
 
 def moving(objects: Objects, row: np.ndarray, col: np.ndarray, range_m: np.ndarray, recent_images: list[np.ndarray],

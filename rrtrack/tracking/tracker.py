@@ -7,6 +7,14 @@ constant velocity (filterpy), dt from the stamps. Association is global nearest 
 (Hungarian, scipy) inside a gate of `gate_m` around each prediction, widening by
 `gate_growth_m_per_miss` per missed scan -- it never shrinks with the covariance.
 
+Identity (issue 15): the cost of pairing a track and an object is the distance from the
+prediction plus what tells people apart (DeepSORT's motion-plus-appearance cost, with the
+appearance of a point cloud): each track learns a running mean and variance of its objects'
+`APPEARANCE` features from the scans where it was alone, and each feature adds
+`weight x |z|` metres, z its difference from the track's mean in standard deviations (capped).
+The gate stays on distance alone. Every chosen pair's terms come back on the `Association`
+record, so a viewer can show why it was made.
+
 The interaction that fixes classification errors (paper Fig. 7): a confirmed track also takes
 an object the vote called background when that object is still human-compatible (crouching,
 jumping, partly hidden) and lies inside its gate; such objects come back marked
@@ -27,6 +35,10 @@ from rrtrack.types import Boxes
 
 if TYPE_CHECKING:
     from rrtrack.tracking.evidence import Detections, OcclusionScene
+
+#: The appearance features a track learns, the columns of `Detections.appearance`
+#: (`tracking.evidence.appearance` says how each is measured).
+APPEARANCE = ("height", "width", "density", "intensity")
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +81,70 @@ class TrackerParams:
     report_hidden_frames: int = 0
     occluded_speed_mps: float = 1.2
     max_occluded_gate_m: float = 4.0
+    # Appearance in the pairing cost (module docstring): metres of distance one standard
+    # deviation of difference costs, per feature (APPEARANCE order), and the smallest standard
+    # deviation each is judged with (a track seen a few times has a variance near 0; below this
+    # the sensor's own spread would count as a difference). 0 switches a term off.
+    # Measured (simulated case4/case6/side_by_side, seeds 0 and 2, both sensors, with the
+    # last-seen reacquisition on): all four at 0 -> 11 id switches; all four at 0.05 -> 0. The
+    # four were not yet measured one by one (0.05 each is a first, untuned value).
+    height_weight_m: float = 0.05
+    width_weight_m: float = 0.05
+    density_weight_m: float = 0.05
+    intensity_weight_m: float = 0.05
+    height_min_std_m: float = 0.05
+    width_min_std_m: float = 0.08
+    density_min_std: float = 0.2
+    intensity_min_std: float = 0.1
+    # |z| is capped here: one odd scan (a beam missing the head, an arm out) costs at most this.
+    appearance_max_z: float = 3.0
+    # A feature counts once the track has learned it from this many scans; the running mean and
+    # variance then forget at this rate per scan (about the last 1/rate scans), so a slow change
+    # (a person turning, walking away) is followed.
+    appearance_min_scans: int = 3
+    appearance_forget: float = 0.05
+
+    @property
+    def appearance_weights(self) -> np.ndarray:
+        return np.array([self.height_weight_m, self.width_weight_m, self.density_weight_m, self.intensity_weight_m])
+
+    @property
+    def appearance_min_stds(self) -> np.ndarray:
+        return np.array([self.height_min_std_m, self.width_min_std_m, self.density_min_std, self.intensity_min_std])
+
+
+@dataclass(slots=True, eq=False)
+class Appearance:
+    """Running mean and variance of one track's appearance features (`APPEARANCE` order).
+
+    Attributes:
+        mean, var: float64 (K,) NaN / 0 where nothing was learned yet.
+        count: int (K,) scans each feature was learned from.
+    """
+
+    mean: np.ndarray = field(default_factory=lambda: np.full(len(APPEARANCE), np.nan))
+    var: np.ndarray = field(default_factory=lambda: np.zeros(len(APPEARANCE)))
+    count: np.ndarray = field(default_factory=lambda: np.zeros(len(APPEARANCE), np.int64))
+
+    def learn(self, features: np.ndarray, *, forget: float) -> None:
+        """Fold one scan's features (NaN: not measured) into the mean and variance (Welford's
+        update with weight max(1/n, forget): a plain mean at first, then an exponential one)."""
+        ok = np.isfinite(features)
+        self.count[ok] += 1
+        a = np.maximum(1.0 / self.count[ok], forget)
+        first = self.count[ok] == 1
+        d = np.where(first, 0.0, features[ok] - np.nan_to_num(self.mean[ok]))
+        self.mean[ok] = np.where(first, features[ok], self.mean[ok] + a * d)
+        self.var[ok] = np.where(first, 0.0, (1.0 - a) * (self.var[ok] + a * d * d))
+
+    def z(self, features: np.ndarray, params: TrackerParams) -> np.ndarray:
+        """float64 (C, K) |difference| of each object's features from this track, in standard
+        deviations, capped; 0 where either side does not know the feature yet."""
+        std = np.sqrt(self.var + params.appearance_min_stds**2)
+        known = self.count >= params.appearance_min_scans
+        z = np.abs(features - self.mean[None, :]) / std[None, :]
+        z = np.where(known[None, :] & np.isfinite(z), z, 0.0)
+        return np.minimum(z, params.appearance_max_z)
 
 
 @dataclass(slots=True, eq=False)
@@ -95,6 +171,7 @@ class Track:
     origin_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
     max_travel_m: float = 0.0
     trail: list[tuple[float, float]] = field(default_factory=list)
+    looks: Appearance = field(default_factory=Appearance)
 
     @property
     def xy(self) -> np.ndarray:
@@ -109,15 +186,31 @@ class Track:
 class Association:
     """Result of one update, per object of the frame (M rows).
 
+    Why a pair was made: the pairing cost and its terms, in metres (module docstring), NaN for
+    an object no track took (a newborn track's object too). A track picked up again after being
+    hidden measures its distance from where it was last seen.
+
     Attributes:
         track_id: int32 (M,) track the object was assigned to, -1 for none.
         kept_by_track: bool (M,) a background-voted object a confirmed track kept as a person.
         person: bool (M,) the final person decision after the tracker's correction.
+        cost_m: float32 (M,) the pair's total cost: the sum of the terms below.
+        distance_m: float32 (M,) distance from the track's prediction.
+        height_m, width_m, density_m, intensity_m: float32 (M,) the appearance terms
+            (weight x |z|, `TrackerParams`); 0 for a feature the track has not learned yet.
+        contested: bool (M,) the object lay inside the gates of two or more tracks.
     """
 
     track_id: np.ndarray
     kept_by_track: np.ndarray
     person: np.ndarray
+    cost_m: np.ndarray | None = None
+    distance_m: np.ndarray | None = None
+    height_m: np.ndarray | None = None
+    width_m: np.ndarray | None = None
+    density_m: np.ndarray | None = None
+    intensity_m: np.ndarray | None = None
+    contested: np.ndarray | None = None
 
 
 class Tracker:
@@ -164,7 +257,8 @@ class Tracker:
 
         Args:
             detections: the scan's objects with the evidence the tracker weighs
-                (`tracking.evidence`): positions, sizes, person votes, rescue, upright, motion.
+                (`tracking.evidence`): positions, sizes, person votes, rescue, upright, motion,
+                appearance.
             stamp_ns: the scan's time.
             learning: the background is still being learned (tracks born now start
                 unreleased, as do tracks born from objects that `needs_motion`).
@@ -173,6 +267,8 @@ class Tracker:
         """
         p = self.params
         centers_xy, sizes_m, person, rescuable = detections.centers_xy, detections.sizes_m, detections.person, detections.rescuable
+        looks = detections.appearance
+        assert looks is not None
         m = centers_xy.shape[0]
         strong = detections.strong & person
         upright, moving, needs_motion = detections.upright, detections.moving, detections.needs_motion
@@ -180,17 +276,25 @@ class Tracker:
         track_of = np.full(m, -1, np.int32)
         kept = np.zeros(m, bool)
         taken = np.zeros(m, bool)
+        terms = np.full((m, 1 + len(APPEARANCE)), np.nan)  # distance, then the appearance terms
         matched: set[int] = set()
+        # Which objects lie in which visible track's gate: an object in two gates is contested,
+        # and a track learns its appearance only from an object that is its alone.
+        visible = [t for t in self.tracks if t.hidden_misses == 0]
+        in_gate = self._in_gates(visible, centers_xy)
+        contested = in_gate.sum(axis=0) >= 2
+        alone = {t.track_id: in_gate[k].sum() == 1 for k, t in enumerate(visible)}
 
         def assign(tracks: list[Track], candidates: np.ndarray) -> None:
             idx = np.flatnonzero(candidates & ~taken)
             if not tracks or idx.size == 0:
                 return
             pred = np.array([t.xy for t in tracks])
-            cost = np.linalg.norm(pred[:, None, :] - centers_xy[None, idx, :], axis=2)
+            dist = np.linalg.norm(pred[:, None, :] - centers_xy[None, idx, :], axis=2)
             gates = np.array([self.gate_of(t) for t in tracks])
+            pair = self._pair_terms(tracks, dist, looks[idx])
             big = 1e6
-            cost = np.where(cost <= gates[:, None], cost, big)
+            cost = np.where(dist <= gates[:, None], pair.sum(axis=2), big)
             rows, cols = linear_sum_assignment(cost)
             for r, c in zip(rows, cols):
                 if cost[r, c] >= big:
@@ -200,6 +304,8 @@ class Tracker:
                 t.kf.update(centers_xy[obj])
                 t.max_travel_m = max(t.max_travel_m, float(np.linalg.norm(t.kf.x[:2] - t.origin_xy)))
                 t.size_m = 0.7 * t.size_m + 0.3 * np.asarray(sizes_m[obj], np.float64)
+                if alone.get(t.track_id, False) and not contested[obj]:
+                    t.looks.learn(looks[obj], forget=p.appearance_forget)
                 t.last_ns = stamp_ns
                 t.hits += 1
                 t.streak = t.streak + 1 if person[obj] else t.streak
@@ -211,13 +317,17 @@ class Tracker:
                 track_of[obj] = t.track_id
                 kept[obj] = not person[obj]
                 taken[obj] = True
+                terms[obj] = pair[r, c]
                 matched.add(t.track_id)
 
         confirmed = [t for t in self.tracks if t.confirmed and t.hidden_misses == 0]
         hidden = [t for t in self.tracks if t.confirmed and t.hidden_misses > 0]
         tentative = [t for t in self.tracks if not t.confirmed]
         assign(confirmed, person | rescuable)
-        self._reacquire(hidden, centers_xy, strong & ~taken, stamp_ns, track_of, taken, matched)
+        # A track that missed is looked for again where it was last seen, like a hidden one: a
+        # person who turned or stopped is no longer where constant velocity put them.
+        lost = [t for t in confirmed if t.misses > 0 and t.track_id not in matched]
+        self._reacquire(hidden + lost, centers_xy, looks, strong & ~taken, stamp_ns, track_of, taken, terms, matched)
         assign(tentative, strong)
         # Lifecycle.
         unmatched = [t for t in self.tracks if t.confirmed and t.track_id not in matched]
@@ -252,12 +362,32 @@ class Tracker:
                       last_seen_xy=np.asarray(centers_xy[obj], np.float64).copy(),
                       born_learning=bool(learning or needs_motion[obj]), upright_may_release=bool(learning or from_start[obj]),
                       upright_streak=int(upright[obj]), motion_score=float(moving[obj]), origin_xy=np.asarray(centers_xy[obj], np.float64).copy())
+            if not contested[obj]:
+                t.looks.learn(looks[obj], forget=p.appearance_forget)
             t.trail.append((float(centers_xy[obj][0]), float(centers_xy[obj][1])))
             t.confirmed = p.confirm_hits <= 1
             self._next_id += 1
             self.tracks.append(t)
             track_of[obj] = t.track_id
-        return Association(track_of, kept, person | kept)
+        f32 = terms.astype(np.float32)
+        return Association(track_of, kept, person | kept, cost_m=f32.sum(axis=1), distance_m=f32[:, 0],
+                           height_m=f32[:, 1], width_m=f32[:, 2], density_m=f32[:, 3], intensity_m=f32[:, 4],
+                           contested=contested)
+
+    def _in_gates(self, tracks: list[Track], centers_xy: np.ndarray) -> np.ndarray:
+        """bool (T, M): object j lies inside track i's gate around its prediction."""
+        if not tracks or centers_xy.shape[0] == 0:
+            return np.zeros((len(tracks), centers_xy.shape[0]), bool)
+        pred = np.array([t.xy for t in tracks])
+        gates = np.array([self.gate_of(t) for t in tracks])
+        return np.linalg.norm(pred[:, None, :] - centers_xy[None, :, :], axis=2) <= gates[:, None]
+
+    def _pair_terms(self, tracks: list[Track], dist_m: np.ndarray, looks: np.ndarray) -> np.ndarray:
+        """float64 (T, C, 1 + K) the cost terms of pairing each track with each object: the
+        distance, then weight x |z| for every appearance feature (`Appearance.z`)."""
+        w = self.params.appearance_weights
+        z = np.stack([t.looks.z(looks, self.params) for t in tracks]) if tracks else np.zeros((0, *looks.shape))
+        return np.concatenate([dist_m[:, :, None], z * w[None, None, :]], axis=2)
 
     def people(self) -> list[Track]:
         """Confirmed tracks that are people: born moving, or moved since, or clearly upright adults."""
@@ -283,9 +413,10 @@ class Tracker:
                 if (t.hidden_misses == 0 and t.misses <= p.report_coast_frames)
                 or (0 < t.hidden_misses <= p.report_hidden_frames)]
 
-    def _reacquire(self, hidden: list[Track], centers_xy: np.ndarray, candidates: np.ndarray, stamp_ns: int,
-                   track_of: np.ndarray, taken: np.ndarray, matched: set[int]) -> None:
-        """Hidden tracks take confident people near where they were last seen (nearest first)."""
+    def _reacquire(self, hidden: list[Track], centers_xy: np.ndarray, looks: np.ndarray, candidates: np.ndarray,
+                   stamp_ns: int, track_of: np.ndarray, taken: np.ndarray, terms: np.ndarray, matched: set[int]) -> None:
+        """Hidden tracks take confident people near where they were last seen (cheapest first:
+        distance from there plus appearance)."""
         p = self.params
         visible = [t for t in self.tracks if t.confirmed and t.hidden_misses == 0 and t.misses == 0]
         # A person right next to a visible track is that track's business, not a hidden one's.
@@ -297,8 +428,9 @@ class Tracker:
         last = np.array([t.last_seen_xy for t in hidden])
         hidden_s = np.array([(stamp_ns - t.last_ns) * 1e-9 for t in hidden])
         gates = np.minimum(p.max_occluded_gate_m, p.gate_m + p.occluded_speed_mps * hidden_s)
-        cost = np.linalg.norm(last[:, None, :] - centers_xy[None, idx, :], axis=2)
-        cost = np.where(cost <= gates[:, None], cost, 1e6)
+        dist = np.linalg.norm(last[:, None, :] - centers_xy[None, idx, :], axis=2)
+        pair = self._pair_terms(hidden, dist, looks[idx])
+        cost = np.where(dist <= gates[:, None], pair.sum(axis=2), 1e6)
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols):
             if cost[r, c] >= 1e6:
@@ -312,4 +444,5 @@ class Tracker:
             t.misses = t.hidden_misses = 0
             track_of[obj] = t.track_id
             taken[obj] = True
+            terms[obj] = pair[r, c]
             matched.add(t.track_id)

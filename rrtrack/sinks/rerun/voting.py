@@ -9,12 +9,16 @@
 ``world/voxels``                      Points3D at voxel centroids, coloured by PCA normal
 ``world/objects``                     Boxes3D coloured by final label, labelled
                                       "#3 person T2 2:1 (shape yes, normals yes, shade -)", plus
-                                      AnyValues with every number behind the votes (per instance,
-                                      so the selection panel shows the clicked object's numbers)
+                                      AnyValues with every number behind the votes and the
+                                      track's pairing cost with its terms (`pair_*`, metres),
+                                      per instance: the selection panel shows the clicked
+                                      object's numbers
 ``world/votes/{shape,normals,shade}`` Boxes3D, one small cube per object stacked above its box and
                                       coloured by that classifier's vote, plus AnyValues with the
                                       numbers that classifier used (and the shape model's reason)
-``votes``                             TextDocument, a markdown table of this frame's votes
+``votes``                             TextDocument, a markdown table of this frame's votes and
+                                      why a track took each object ("0.12 = d 0.02 + h 0.01 +
+                                      w 0.09": distance, height, width, points, intensity)
 ====================================  ============================================================
 
 Everything here is in the floor frame (`world`), where the voting stages work.
@@ -51,6 +55,7 @@ from rrtrack.sinks.rerun.common import (
     markdown,
     no_boxes,
     no_points,
+    nullable,
 )
 from rrtrack.types import Frame, FrameResult, VotingRecords
 
@@ -121,7 +126,7 @@ class VotingView:
         if votes is None or len(votes) != m:
             votes = None
         if m == 0:
-            rec.log("world/objects", no_boxes(), _object_values(None, None, None, 0))
+            rec.log("world/objects", no_boxes(), _object_values(None, None, None, 0, None))
             for name in VOTES:
                 rec.log(f"world/votes/{name}", no_boxes(), _vote_values(name, None, 0))
             rec.log("votes", markdown("no objects this frame"))
@@ -137,7 +142,7 @@ class VotingView:
         centers, sizes = objects.box_centers, objects.sizes
         rec.log("world/objects", rr.Boxes3D(centers=centers, sizes=sizes, class_ids=cls, labels=labels, radii=[0.012],
                                             fill_mode=WIRE),
-                _object_values(objects, votes, (person, kept, track_id), m))
+                _object_values(objects, votes, (person, kept, track_id), m, assoc))
         top = objects.maxs[:, 2]
         for k, name in enumerate(VOTES):
             marker = np.column_stack([centers[:, 0], centers[:, 1], top + (k + 1.0) * 1.4 * _VOTE_MARKER_M]).astype(np.float32)
@@ -145,7 +150,7 @@ class VotingView:
             rec.log(f"world/votes/{name}", rr.Boxes3D(centers=marker, sizes=[(_VOTE_MARKER_M,) * 3], class_ids=vote_cls,
                                                        fill_mode=rr.components.FillMode.Solid, show_labels=False),
                     _vote_values(name, votes, m))
-        rec.log("votes", markdown(_votes_table(objects, votes, labels)))
+        rec.log("votes", markdown(_votes_table(objects, votes, labels, _pair_terms(assoc, m))))
 
 
 def _person(records: VotingRecords) -> np.ndarray | None:
@@ -177,8 +182,33 @@ def _object_labels(m: int, person: np.ndarray, kept: np.ndarray, track_id: np.nd
     return out
 
 
-def _object_values(objects: Any, votes: Any, decision: tuple[np.ndarray, np.ndarray, np.ndarray] | None, m: int) -> rr.AnyValues:
-    """Every number behind each object's votes, one value per object (box instance)."""
+# The association's cost terms of each pair (`rrtrack.tracking.tracker.Association`), in metres.
+_PAIR_TERMS = ("cost_m", "distance_m", "height_m", "width_m", "density_m", "intensity_m")
+_PAIR_WORD = {"distance_m": "d", "height_m": "h", "width_m": "w", "density_m": "n", "intensity_m": "i"}
+
+
+def _pair_terms(assoc: Any, m: int) -> dict[str, np.ndarray | None]:
+    """Each cost term of the track-object pairs (NaN: the object no track took); None where the record has none."""
+    out: dict[str, np.ndarray | None] = {}
+    for name in _PAIR_TERMS:
+        a = getattr(assoc, name) if assoc is not None else None
+        out[name] = a if a is not None and len(a) == m else None
+    return out
+
+
+def _pair_text(terms: dict[str, np.ndarray | None], i: int) -> str:
+    """'0.23 = d 0.18 + h 0.03 + w 0.02' for object i's pair, '-' for none."""
+    cost = terms["cost_m"]
+    if cost is None or not np.isfinite(cost[i]):
+        return "-"
+    parts = [f"{_PAIR_WORD[k]} {float(a[i]):.2f}" for k, a in terms.items()
+             if k != "cost_m" and a is not None and np.isfinite(a[i]) and (k == "distance_m" or a[i] > 0)]
+    return f"{float(cost[i]):.2f} = " + " + ".join(parts) if parts else f"{float(cost[i]):.2f}"
+
+
+def _object_values(objects: Any, votes: Any, decision: tuple[np.ndarray, np.ndarray, np.ndarray] | None, m: int,
+                   assoc: Any = None) -> rr.AnyValues:
+    """Every number behind each object's votes and its pairing with a track, one value per object (box instance)."""
     def o(name: str, dtype: pa.DataType = F32) -> pa.Array:
         return arr(getattr(objects, name) if objects is not None else None, m, dtype)
 
@@ -187,11 +217,15 @@ def _object_values(objects: Any, votes: Any, decision: tuple[np.ndarray, np.ndar
 
     person, kept, track_id = decision if decision is not None else (None, None, None)
     reasons = list(votes.reasons) if votes is not None else [""] * m
+    terms = {f"pair_{name}": nullable(a, m) for name, a in _pair_terms(assoc, m).items()}
+    contested = assoc.contested if assoc is not None and assoc.contested is not None and len(assoc.contested) == m else None
     return rr.AnyValues(
         object=pa.array(np.arange(m, dtype=np.int32)),
         person=arr(person, m, pa.bool_()),
         kept_by_track=arr(kept, m, pa.bool_()),
         track_id=arr(track_id, m, pa.int32()),
+        **terms,
+        pair_contested=arr(contested, m, pa.bool_()),
         vote_label=v("label", pa.bool_()),
         shape_vote=v("shape", pa.int8()),
         normals_vote=v("normals", pa.int8()),
@@ -233,16 +267,19 @@ def _vote_values(name: str, votes: Any, m: int) -> rr.AnyValues:
     return rr.AnyValues(**values)
 
 
-def _votes_table(objects: Any, votes: Any, labels: list[str]) -> str:
-    """Markdown table of this frame's objects, their votes and the numbers behind them."""
-    rows = ["| object | top / bottom m | major / minor m | wall / box / flat | thick m | hidden side / below | shape reason |",
-            "|---|---|---|---|---|---|---|"]
+def _votes_table(objects: Any, votes: Any, labels: list[str], terms: dict[str, np.ndarray | None]) -> str:
+    """Markdown table of this frame's objects, their votes, the numbers behind them, and why a track took each
+    (the pair's cost, m: d distance from the prediction, h height, w width, n points for the range, i intensity)."""
+    rows = ["| object | top / bottom m | major / minor m | wall / box / flat | thick m | hidden side / below | shape reason "
+            "| pair cost m |",
+            "|---|---|---|---|---|---|---|---|"]
     for i, label in enumerate(labels):
         if votes is None:
-            rows.append(f"| {label} | | | | | | |")
+            rows.append(f"| {label} | | | | | | | {_pair_text(terms, i)} |")
             continue
         rows.append(
             f"| {label} | {votes.top_m[i]:.2f} / {votes.bottom_m[i]:.2f} | {objects.major_m[i]:.2f} / {objects.minor_m[i]:.2f} "
             f"| {votes.wall_share[i]:.2f} / {votes.box_share[i]:.2f} / {votes.flat_share[i]:.2f} | {votes.thickness_m[i]:.3f} "
-            f"| {votes.hidden_side_share[i]:.2f} / {votes.hidden_below_share[i]:.2f} | {votes.reasons[i] or '-'} |")
+            f"| {votes.hidden_side_share[i]:.2f} / {votes.hidden_below_share[i]:.2f} | {votes.reasons[i] or '-'} "
+            f"| {_pair_text(terms, i)} |")
     return "\n".join(rows)

@@ -1,0 +1,76 @@
+"""People who never move (issue 15): the stages that must keep them.
+
+* A seated person (with their chair) passes the shape model's seated alternative; an empty
+  chair, a board and a cabinet-sized box do not.
+* A head cut off from its body by the intensity rule (skin against a dark shirt, one or two
+  voxels at range) rejoins the body instead of being dropped as a fragment.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rrtrack.stages.classify import ShapeParams, seated_test, shape_test
+from rrtrack.stages.segments import segment
+from rrtrack.stages.voxels import voxelize
+
+
+def _extents(top: float, bottom: float, major: float, minor: float, thickness: float):  # type: ignore[no-untyped-def]
+    a = lambda v: np.array([v], np.float64)  # noqa: E731
+    # a window the beams do not limit: top far above, bottom at the floor
+    return a(top), a(bottom), a(major), a(minor), a(thickness), a(4.0), a(0.0)
+
+
+def test_seated_person_passes_the_shape_model() -> None:
+    """Head 1.2 m above the floor, knees and chair 0.8 m deep: the upright model says no, the seated one yes."""
+    votes, reasons, seated = shape_test(*_extents(1.2, 0.3, 0.8, 0.5, 0.1), ShapeParams(seated=True))
+    assert votes[0] == 1 and bool(seated[0]) and reasons[0] == ""
+    off, why, _ = shape_test(*_extents(1.2, 0.3, 0.8, 0.5, 0.1), ShapeParams(seated=False))
+    assert off[0] == 0 and why[0]  # the upright model alone rejects a seated height
+
+
+def test_empty_chair_board_and_counter_are_not_seated_people() -> None:
+    p = ShapeParams()
+    assert not seated_test(*_extents(1.0, 0.05, 0.6, 0.55, 0.12), p)[0]  # office chair, backrest at 1.0 m
+    assert not seated_test(*_extents(1.3, 0.05, 0.5, 0.05, 0.02), p)[0]  # a board: a sheet
+    assert not seated_test(*_extents(1.05, 0.05, 2.0, 0.6, 0.25), p)[0]  # a counter: too long
+
+
+def test_standing_person_is_still_upright() -> None:
+    votes, reasons, _ = shape_test(*_extents(1.75, 0.1, 0.5, 0.3, 0.08), ShapeParams())
+    assert votes[0] == 1 and reasons[0] == ""
+
+
+def _body_with_bright_head(rng: np.random.Generator, head_points: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """A 0.3 m wide body seen at range: dark torso and legs (intensity 6-20) to 1.15 m, a head and
+    shoulders of a few bright points (intensity 29) above, as a sensor 7-8 m away sees it."""
+    zs = np.arange(0.1, 1.2, 0.14)
+    body = np.array([[7.0 + rng.normal(0, 0.005), y, z] for z in zs for y in np.linspace(-0.15, 0.15, 6)])
+    inten = np.where(body[:, 2] > 0.9, 6.0, 18.0) + rng.normal(0, 1.0, body.shape[0])
+    head = np.array([[7.0, y, z] for z in (1.27, 1.41) for y in np.linspace(-0.05, 0.05, head_points // 2)])
+    pts = np.vstack([body, head]).astype(np.float32)
+    return pts, np.concatenate([inten, 29.0 + rng.normal(0, 1.0, head.shape[0])]).astype(np.float32)
+
+
+def _segment(pts: np.ndarray, inten: np.ndarray, *, attach: bool):  # type: ignore[no-untyped-def]
+    vox = voxelize(pts, inten, rows=None, size_m=0.2, min_points=2, ground_normal_deg=20.0, ground_max_height_m=0.05)
+    return segment(vox, pts, voxel_size_m=0.2, vertical_step_rad=np.deg2rad(1.07), min_voxels=3, min_points=15,
+                   intensity_sigmas=3.0, intensity_floor=1.0, attach_fragments=attach)
+
+
+def test_head_cut_off_by_intensity_rejoins_the_body() -> None:
+    pts, inten = _body_with_bright_head(np.random.default_rng(0))
+    without = _segment(pts, inten, attach=False)
+    with_ = _segment(pts, inten, attach=True)
+    assert len(without) == 1 and len(with_) == 1
+    assert without.maxs[0, 2] < 1.2  # the head was dropped as a fragment
+    assert with_.maxs[0, 2] > 1.35  # now part of the body
+
+
+def test_lone_fragment_stays_dropped() -> None:
+    """A fragment touching no object is no object (min_voxels still holds)."""
+    pts, inten = _body_with_bright_head(np.random.default_rng(1))
+    stray = np.array([[5.0, 2.0, 1.0], [5.01, 2.0, 1.02], [5.0, 2.01, 1.01]], np.float32)
+    objs = _segment(np.vstack([pts, stray]), np.concatenate([inten, [50.0, 50.0, 50.0]]).astype(np.float32), attach=True)
+    assert len(objs) == 1
+    assert np.all(objs.point_object[-3:] == -1)
