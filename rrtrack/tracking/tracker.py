@@ -325,8 +325,13 @@ class Tracker:
         tentative = [t for t in self.tracks if not t.confirmed]
         assign(confirmed, person | rescuable)
         # A track that missed is looked for again where it was last seen, like a hidden one: a
-        # person who turned or stopped is no longer where constant velocity put them.
-        lost = [t for t in confirmed if t.misses > 0 and t.track_id not in matched]
+        # person who turned or stopped is no longer where constant velocity put them. Only a
+        # released person seen in most of its scans: a track still on probation (it may be
+        # furniture) or a thing seen now and then must not live on by taking what lies near
+        # (measured on the real Jaemin seq A: 59 false reports of a 1.2 m object without this
+        # rule, F1 0.743 against 0.969; the simulated switches it removes stay removed).
+        lost = [t for t in confirmed if t.misses > 0 and t.track_id not in matched and not t.born_learning
+                and t.hits >= 0.8 * t.age]
         self._reacquire(hidden + lost, centers_xy, looks, strong & ~taken, stamp_ns, track_of, taken, terms, matched)
         assign(tentative, strong)
         # Lifecycle.
