@@ -150,9 +150,18 @@ def _descendants(pid: int) -> list[psutil.Process]:
         return []
 
 
+def _default_sigint() -> None:
+    # A command started in the background of a non-interactive shell (`pytest ... &` in a CI
+    # script) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler in
+    # it or in its children: the batch would rightly not hear Ctrl-C. The tests send it as a
+    # terminal would, to a batch started in the foreground.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_batch(src: Path, out: Path, *extra: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", "rrtrack.cli.main", "batch", str(src), "-o", str(out), "--quiet",
-                             "--archive", "none", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                             "--archive", "none", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=_default_sigint)
 
 
 def _wait_for(predicate, timeout_s: float, proc: subprocess.Popen[bytes]) -> None:  # type: ignore[no-untyped-def]
@@ -201,12 +210,6 @@ def test_a_worker_killed_mid_batch_its_recording_runs_again_elsewhere(longer: Pa
     assert processes_gone([p.pid for p in family])
 
 
-# Known issue (2026-12-18): passes alone and with its file, but in the whole suite on a fresh
-# clone it failed twice in a row: the batch ran all four recordings to the end after the
-# SIGINT (exit 0, "4 done") -- as if the signal were ignored or taken by something else in that
-# process. Kept running (not strict) so the result stays visible; to be found and fixed.
-@pytest.mark.xfail(reason="Ctrl-C sometimes not taken by the batch in the full suite (exit 0); see the comment",
-                   strict=False)
 def test_ctrl_c_keeps_finished_outputs_and_leaves_no_worker(longer: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     proc = _start_batch(longer, out, "--workers", "1")
