@@ -70,6 +70,26 @@ def test_low_scores_continue_but_do_not_start_tracks() -> None:
     assert track_detections(dets, num_frames=5, params=KittiParams(birth_min_score=None))[4][0].size == 1
 
 
+def test_a_walker_leaving_the_camera_view_is_not_reported_there() -> None:
+    """The camera sees about 40 degrees either side (KITTI_CAMERA): a pedestrian walking out to the
+    right at 8 m is reported while at least partly in the image and not once the track coasts
+    beyond it (`CameraView.margin_m` outside the edge); with camera=None the coasting track is
+    reported out there."""
+    from rrtrack.eval.kitti import KITTI_CAMERA, Detections, camera_to_up
+
+    edge_x = (KITTI_CAMERA.width_px - KITTI_CAMERA.cx_px) * 8.0 / KITTI_CAMERA.fx_px  # right edge at z 8 m
+    assert 6.5 < edge_x < 7.5
+    xs = edge_x - 1.0 + 0.15 * np.arange(10)  # the last detection 0.35 m beyond the edge ...
+    dets = {f: Detections(np.array([[x, 1.6, 8.0]]), np.array([[0.9, 0.7, 1.8]]), np.array([5.0])) for f, x in enumerate(xs)}
+    seen = KITTI_CAMERA.sees(camera_to_up(np.array([[x, 1.6, 8.0] for x in xs]))[:, :2])
+    assert seen.tolist() == [True] * 9 + [False]  # ... the others in the image or within 0.3 m of its edge
+    reports = track_detections(dets, num_frames=13)  # ... then three frames of coasting further out
+    assert [reports[f][0].size for f in range(13)] == [0] + [1] * 8 + [0] * 4
+    blind = track_detections(dets, num_frames=13, params=KittiParams(camera=None))
+    assert [blind[f][0].size for f in range(13)] == [0] + [1] * 12
+    assert not KITTI_CAMERA.sees(np.array([[-1.0, 0.0]]))[0]  # behind the camera
+
+
 # Measured 2026-12-13 with KittiParams() at a 0.5 m gate: MOTA 0.674 / 0.859 / 0.733, pooled
 # 0.730; IDF1 pooled 0.826; 11 ID switches pooled. Floors: measured minus 0.03 (0.05 for IDF1),
 # so a deliberate change to the tracker's defaults shows up here first.

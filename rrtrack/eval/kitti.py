@@ -12,15 +12,22 @@ There are no point clouds here, so this measures rrtrack's voting-method tracker
   (`min_score`) is a person the tracker may associate with its tracks; those scoring at least
   `birth_min_score` are also "strong" (the tracker's confident person: they alone start and
   confirm tracks). No object is "rescuable" and no occlusion test runs (no points).
-* The reported tracks (`Tracker.reported()`, each frame after the update) go back to camera
-  x-z and are scored with `rrtrack.eval.metrics.evaluate` against `label_02/<seq>.txt`, at a
+* The reported tracks (`Tracker.reported()`, each frame after the update) that stand at least
+  partly inside the camera's view (`KittiParams.camera`: the detector and the labels see only
+  the image; a track coasting on after its pedestrian walked out of the image is not a
+  pedestrian KITTI could label) go back to camera x-z and are scored with `rrtrack.eval.metrics.evaluate` against `label_02/<seq>.txt`, at a
   0.5 m gate, with no ego-motion compensation (as the AB3DMOT numbers were measured).
 
 `KITTI_TRACKER_PARAMS` are the tracker parameters used for this outdoor 10 Hz input; the
 tracker's own defaults (indoor, from the voting paper) are left as they are. Measured
 (2026-12-13, 0.5 m): MOTA 0.674 / 0.859 / 0.733, pooled 0.730; IDF1 0.807 / 0.890 / 0.824,
 pooled 0.826; 1 / 2 / 8 ID switches (AB3DMOT on the same input: MOTA 0.698 / 0.885 / 0.707,
-pooled 0.720, IDF1 0.736, 57 switches).
+pooled 0.720, IDF1 0.736, 57 switches). Reporting only the tracks in the camera's view
+(2026-12-22): pooled MOTA 0.732 -> 0.739 (false alarms 540 -> 471, misses 1,835 -> 1,845), 9
+switches either way; of the false alarms left, 180 are tracks coasting in view after their
+detections stopped, ~200 tracks on false detections, and 78 lie within 1 m of a `Person`
+(seated) box, which KITTI's own evaluation does not count against a pedestrian tracker and this
+scorer does.
 """
 
 from __future__ import annotations
@@ -54,6 +61,47 @@ KITTI_TRACKER_PARAMS = replace(TrackerParams(), confirm_hits=2, velocity_std_mps
 
 
 @dataclass(frozen=True, slots=True)
+class CameraView:
+    """The field of view the detections come from (PointRCNN on KITTI sees what the left colour
+    camera sees): a track whose position lies outside it is out of sight, as one behind an
+    occluder is indoors -- the tracker keeps it without reporting it and may pick it up again
+    where it comes back (`TrackerParams.max_occluded_misses`, `occluded_speed_mps`).
+
+    Attributes:
+        fx_px, cx_px: focal length and principal point along the image rows, pixels.
+        width_px: image width, pixels.
+    """
+
+    fx_px: float
+    cx_px: float
+    width_px: float
+    margin_m: float = 0.3
+
+    def sees(self, xy_up: np.ndarray) -> np.ndarray:
+        """bool (N,): a person standing at the ground-plane points (x forward, y left, metres) is
+        at least partly in the image: their centre projects inside it, or no further outside
+        than `margin_m` (half a person's width; KITTI labels a person cut by the image edge)."""
+        xy_up = np.asarray(xy_up, np.float64).reshape(-1, 2)
+        ahead = xy_up[:, 0] > 0.1
+        x = np.where(ahead, xy_up[:, 0], 1.0)
+        u = self.cx_px - self.fx_px * xy_up[:, 1] / x
+        slack = self.fx_px * self.margin_m / x
+        return ahead & (u >= -slack) & (u <= self.width_px + slack)
+
+    def hidden(self, tracks: list[Any]) -> dict[int, bool]:
+        """`tracking.evidence.OcclusionScene.hidden`'s contract: which tracks are out of sight."""
+        if not tracks:
+            return {}
+        seen = self.sees(np.array([t.xy for t in tracks]))
+        return {t.track_id: not bool(s) for t, s in zip(tracks, seen)}
+
+
+#: KITTI's left colour camera (P2 of the 2011_09_26 calibration the tracking sequences use,
+#: 1242 px wide): about 40 degrees either side of straight ahead.
+KITTI_CAMERA = CameraView(fx_px=721.5377, cx_px=609.5593, width_px=1242.0)
+
+
+@dataclass(frozen=True, slots=True)
 class KittiParams:
     """How detections are fed to the tracker.
 
@@ -66,16 +114,19 @@ class KittiParams:
             None: every detection may start a track (pooled MOTA 0.548 with the indoor
             defaults, against 0.714 at 2.683).
         period_ns: time between frames (KITTI: 10 Hz).
+        camera: the view the detections come from; a track outside it is out of sight (kept,
+            not reported). None: no view (a track coasts out of the image and is reported).
     """
 
     tracker: TrackerParams = field(default_factory=lambda: KITTI_TRACKER_PARAMS)
     min_score: float | None = None
     birth_min_score: float | None = AB3DMOT_MIN_SCORE
     period_ns: int = KITTI_PERIOD_NS
+    camera: CameraView | None = field(default_factory=lambda: KITTI_CAMERA)
 
     def describe(self) -> dict[str, Any]:
         return {"tracker": asdict(self.tracker), "min_score": self.min_score, "birth_min_score": self.birth_min_score,
-                "period_ns": self.period_ns}
+                "period_ns": self.period_ns, "camera": None if self.camera is None else asdict(self.camera)}
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -159,6 +210,8 @@ def track_detections(
         tracker.predict(stamp_ns)
         tracker.update(TrackerInput.of(xyz[:, :2].copy(), det.size_m[keep], person, strong=strong), stamp_ns)
         tracks = tracker.reported()
+        if p.camera is not None and tracks:
+            tracks = [t for t, s in zip(tracks, p.camera.sees(np.array([t.xy for t in tracks]))) if s]
         ids = np.array([t.track_id for t in tracks], np.int64)
         xy = np.array([t.xy for t in tracks], np.float64).reshape(-1, 2)
         reports[frame] = (ids, up_xy_to_camera_xz(xy))
