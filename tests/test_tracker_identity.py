@@ -105,31 +105,3 @@ def test_a_person_who_turns_back_keeps_their_id() -> None:
     for k in range(10, 16):
         assoc = step(tr, k, [(3.05 - 0.15 * (k - 7), 0.0)])
         assert assoc.track_id.tolist() == [1]
-
-
-class _HideOnly:
-    """An occlusion scene in which only the given track ids are hidden."""
-
-    def __init__(self, ids: set[int]) -> None:
-        self.ids = ids
-
-    def hidden(self, tracks):  # type: ignore[no-untyped-def]
-        return {t.track_id: t.track_id in self.ids for t in tracks}
-
-
-def test_cascade_a_long_lost_track_does_not_take_a_person_just_hidden() -> None:
-    """Matching cascade by scans since last seen (DeepSORT): a track missed 15 scans, its gate grown
-    to 1.25 m, has a person within that gate who had been hidden behind something for two scans; the
-    person goes back to the hidden track, not to the stale one (which it did with the cascade off)."""
-    for cascade, expected in ((True, 2), (False, 1)):
-        tr = Tracker(TrackerParams(cascade=cascade))
-        for k in range(21):
-            xy = ([(1.1, -0.85)] if k < 5 else []) + ([(1.8, 0.1)] if k < 18 else []) + ([(1.8, 0.12)] if k == 20 else [])
-            n = len(xy)
-            tr.predict(k * DT_NS)
-            if k == 20:
-                stale = next(t for t in tr.tracks if t.track_id == 1)
-                assert np.linalg.norm(stale.xy - [1.8, 0.12]) < tr.gate_of(stale)  # inside the stale track's gate
-            dets = Detections.of(np.array(xy, float).reshape(-1, 2), np.tile([0.5, 0.4, 1.7], (n, 1)), np.ones(n, bool))
-            assoc = tr.update(dets, k * DT_NS, scene=_HideOnly({2}))  # type: ignore[arg-type]
-        assert assoc.track_id.tolist() == [expected], cascade

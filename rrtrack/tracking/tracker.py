@@ -103,9 +103,6 @@ class TrackerParams:
     # (a person turning, walking away) is followed.
     appearance_min_scans: int = 3
     appearance_forget: float = 0.05
-    # Confirmed tracks are associated in order of scans since last seen (`Tracker.update`);
-    # False: all at once (one assignment for the tracks in view, then the hidden and lost ones).
-    cascade: bool = True
 
     @property
     def appearance_weights(self) -> np.ndarray:
@@ -323,28 +320,19 @@ class Tracker:
                 terms[obj] = pair[r, c]
                 matched.add(t.track_id)
 
+        confirmed = [t for t in self.tracks if t.confirmed and t.hidden_misses == 0]
+        hidden = [t for t in self.tracks if t.confirmed and t.hidden_misses > 0]
         tentative = [t for t in self.tracks if not t.confirmed]
-        # Confirmed tracks choose in order of how recently they were seen (DeepSORT's matching
-        # cascade): the tracks seen last scan first, then those missed once, twice, ... -- so a
-        # track lost for many scans, whose gate has grown, cannot take the person of a track
-        # that was lost a moment ago (simulated case 5: a stale track 1.3 m away took a person
-        # who had been hidden for two scans).
-        cascade: dict[int, list[Track]] = {}
-        for t in self.tracks:
-            if t.confirmed:
-                cascade.setdefault(t.misses if p.cascade else 0, []).append(t)
-        for level in sorted(cascade):
-            tracks = cascade[level]
-            assign([t for t in tracks if t.hidden_misses == 0], person | rescuable)
-            # A track that missed is looked for again where it was last seen, like a hidden one:
-            # a person who turned or stopped is no longer where constant velocity put them. Only
-            # a released person seen in most of its scans: a track still on probation (it may be
-            # furniture) or a thing seen now and then must not live on by taking what lies near
-            # (measured on the real Jaemin seq A: 59 false reports of a 1.2 m object without
-            # this rule, F1 0.743 against 0.969; the simulated switches it removes stay removed).
-            again = [t for t in tracks if t.track_id not in matched
-                     and (t.hidden_misses > 0 or (t.misses > 0 and not t.born_learning and t.hits >= 0.8 * t.age))]
-            self._reacquire(again, centers_xy, looks, strong & ~taken, stamp_ns, track_of, taken, terms, matched)
+        assign(confirmed, person | rescuable)
+        # A track that missed is looked for again where it was last seen, like a hidden one: a
+        # person who turned or stopped is no longer where constant velocity put them. Only a
+        # released person seen in most of its scans: a track still on probation (it may be
+        # furniture) or a thing seen now and then must not live on by taking what lies near
+        # (measured on the real Jaemin seq A: 59 false reports of a 1.2 m object without this
+        # rule, F1 0.743 against 0.969; the simulated switches it removes stay removed).
+        lost = [t for t in confirmed if t.misses > 0 and t.track_id not in matched and not t.born_learning
+                and t.hits >= 0.8 * t.age]
+        self._reacquire(hidden + lost, centers_xy, looks, strong & ~taken, stamp_ns, track_of, taken, terms, matched)
         assign(tentative, strong)
         # Lifecycle.
         unmatched = [t for t in self.tracks if t.confirmed and t.track_id not in matched]
