@@ -34,6 +34,7 @@ def _rrtrack(*args: str) -> float:
 
 def _make(path: Path, case: str, seed: int, duration_s: float) -> Path:
     if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
         subprocess.run([sys.executable, "-m", "rrtrack.cli.main", "sim", case, "--seed", str(seed), "--duration",
                         str(duration_s), "-o", str(path)], check=True, stdout=subprocess.DEVNULL)
     return path
