@@ -72,16 +72,118 @@ class Membership:
     person: np.ndarray | None
 
 
+class Batches:
+    """One entity's component batches as an archetype's constructor makes them, without its machinery.
+
+    `rr.Boxes3D(...)` and the like spend most of their time in the SDK's per-field plumbing (attrs
+    converters, a context manager and a protocol check per component: ~0.4 ms a box batch, ~1 ms an
+    `AnyValues` of 28 values, some 3 ms a frame of the .rrd writer's); the arrays themselves are
+    the SDK's own conversions (`_native_to_pa_array` of each component's batch class), in the
+    archetype's field order under the archetype's descriptors, so the rows are the same
+    (tests/test_rerun_rows.py compares every builder with its archetype). Logged like an
+    archetype (`RecordingStream.log`, `Rows.log`).
+    """
+
+    __slots__ = ("row",)
+
+    def __init__(self, row: tuple[tuple[Any, pa.Array], ...]) -> None:
+        self.row = row  # (ComponentDescriptor, array) in the archetype's order
+
+    def as_component_batches(self) -> list[rr.DescribedComponentBatch]:
+        return [rr.DescribedComponentBatch(_Values(a), d) for d, a in self.row]
+
+
+_FIELDS: dict[type, tuple[tuple[str, Any, Any], ...]] = {}
+
+
+def _fields(archetype: type) -> tuple[tuple[str, Any, Any], ...]:
+    """(field, descriptor, batch class) of each component of an archetype, in its order (`as_component_batches`)."""
+    spec = _FIELDS.get(archetype)
+    if spec is None:
+        import attrs
+
+        spec = _FIELDS[archetype] = tuple(
+            (f.name, rr.ComponentDescriptor(f"{archetype.archetype_short_name()}:{f.name}",
+                                            component_type=f.converter.__self__._COMPONENT_TYPE,
+                                            archetype=archetype.archetype()),
+             f.converter.__self__)
+            for f in attrs.fields(archetype) if "component" in f.metadata)
+    return spec
+
+
+def batches(archetype: type, **values: Any) -> Batches:
+    """What `archetype(**values)` logs (its fields by name; only those its own constructor passes through as given)."""
+    row = []
+    for name, descriptor, batch in _fields(archetype):
+        value = values.pop(name, None)
+        if value is None:
+            continue
+        dtype = batch._ARROW_DATATYPE
+        row.append((descriptor, value if isinstance(value, pa.Array) and value.type == dtype
+                    else batch._native_to_pa_array(value, dtype)))
+    if values:
+        raise TypeError(f"{archetype.__name__} has no components {sorted(values)}")
+    return Batches(tuple(row))
+
+
+def points3d(positions: Any, **values: Any) -> Batches:
+    """`rr.Points3D(positions, **values)`, built by `batches`."""
+    return batches(rr.Points3D, positions=positions, **values)
+
+
+def boxes3d(*, sizes: Any = None, **values: Any) -> Batches:
+    """`rr.Boxes3D(sizes=..., **values)`: half sizes as its constructor makes them (float32 / 2)."""
+    if sizes is not None:
+        values["half_sizes"] = np.asarray(sizes, dtype=np.float32) / 2.0
+    return batches(rr.Boxes3D, **values)
+
+
+def arrows3d(**values: Any) -> Batches:
+    return batches(rr.Arrows3D, **values)
+
+
+def line_strips3d(strips: Any, **values: Any) -> Batches:
+    return batches(rr.LineStrips3D, strips=strips, **values)
+
+
+def any_values(**values: pa.Array) -> Batches:
+    """`rr.AnyValues(**values)` of arrow arrays: each under a descriptor naming only its component."""
+    for a in values.values():
+        if not isinstance(a, pa.Array):
+            raise TypeError("any_values takes arrow arrays")
+    return Batches(tuple((_any_descriptor(name), a) for name, a in values.items()))
+
+
+_ANY: dict[str, Any] = {}
+
+
+def _any_descriptor(name: str) -> Any:
+    d = _ANY.get(name)
+    if d is None:
+        d = _ANY[name] = rr.ComponentDescriptor(component=name)
+    return d
+
+
 # Empty batches set only the instance-defining components. Not `from_fields(clear_unset=True)`:
 # that also logs an empty `colors`, which the viewer (0.41) keeps on later frames and then
 # ignores the class ids' annotation colours (seen: motion ROIs drawn in the entity's
 # fallback colour). With zero instances, the other components have nothing to apply to.
-def no_boxes() -> rr.Boxes3D:
-    return rr.Boxes3D(centers=Z3, half_sizes=Z3)
+_NO_BOXES: Batches | None = None
+_NO_POINTS: Batches | None = None
 
 
-def no_points() -> rr.Points3D:
-    return rr.Points3D(Z3)
+def no_boxes() -> Batches:
+    global _NO_BOXES
+    if _NO_BOXES is None:  # arrow arrays are immutable: one for every frame
+        _NO_BOXES = boxes3d(centers=Z3, half_sizes=Z3)
+    return _NO_BOXES
+
+
+def no_points() -> Batches:
+    global _NO_POINTS
+    if _NO_POINTS is None:
+        _NO_POINTS = points3d(Z3)
+    return _NO_POINTS
 
 
 def arr(a: np.ndarray | None, m: int, dtype: pa.DataType = F32) -> pa.Array:
@@ -212,8 +314,13 @@ class Rows:
         if static:
             self.rec.log(path, *entities, static=True)
             return
-        batches = [b for e in entities for b in (e.as_component_batches() if isinstance(e, rr.AsComponents) else e)]
-        row = tuple((b.component_descriptor(), b.as_arrow_array()) for b in batches)
+        row: tuple[tuple[Any, pa.Array], ...] = ()
+        for e in entities:
+            if type(e) is Batches:
+                row += e.row
+            else:
+                described = e.as_component_batches() if isinstance(e, rr.AsComponents) else e
+                row += tuple((b.component_descriptor(), b.as_arrow_array()) for b in described)
         entry = self._pending.get(path)
         if entry is None:
             entry = self._pending[path] = [[], [], [], 0]
@@ -223,7 +330,7 @@ class Rows:
         entry[0].append(self._frame[0])
         entry[1].append(self._frame[1])
         entry[2].append(row)
-        entry[3] += sum(a.nbytes for _, a in row)
+        entry[3] += sum(_nbytes(a) for _, a in row)
         if len(entry[0]) >= self.max_rows or entry[3] >= self.max_bytes:
             self._send(path, self._pending.pop(path))
 
@@ -255,3 +362,23 @@ class Rows:
                          rr.TimeColumn("sensor_time", timestamp=np.array(stamps[start:end], "datetime64[ns]"))],
                 columns=columns)
             start = end
+
+
+def _nbytes(a: pa.Array) -> int:
+    """`a.nbytes`, the bytes its buffers' referenced ranges hold, at a glance for a fixed-width array without
+    validity bitmaps or offset (a number, a vector of numbers: most of the rows), which `nbytes` takes
+    10-30 us to add up (a tenth of the .rrd writer's time)."""
+    t = a.type
+    k = 1
+    if t.id == _FIXED_SIZE_LIST:
+        k = t.list_size
+        t = t.value_type
+    width = _WIDTH.get(t.id)
+    if width is None or a.offset != 0 or any(b is not None for b in a.buffers()[:-1]):
+        return a.nbytes
+    return len(a) * k * width
+
+
+_FIXED_SIZE_LIST = pa.list_(pa.float32(), 3).id
+_WIDTH = {t.id: t.bit_width // 8 for t in (pa.int8(), pa.int16(), pa.int32(), pa.int64(), pa.uint8(), pa.uint16(),
+                                             pa.uint32(), pa.uint64(), pa.float16(), pa.float32(), pa.float64())}

@@ -57,11 +57,17 @@ from rrtrack.sinks.rerun.common import (
     TRACK,
     VEILED,
     Z3,
+    Batches,
     Rows,
     Series,
+    any_values,
     arr,
+    arrows3d,
+    boxes3d,
+    line_strips3d,
     no_boxes,
     no_points,
+    points3d,
 )
 from rrtrack.sinks.rerun.svm import SvmView
 from rrtrack.sinks.rerun.voting import VotingView
@@ -270,7 +276,7 @@ class RerunSink:
                 cls[seg_idx] = IN_OBJECT
                 if m.person is not None and m.person.any():
                     cls[seg_idx[m.person[seg_obj]]] = ON_PERSON
-        self._out.log("world/sensor/points", rr.Points3D(frame.points_xyz, class_ids=cls, radii=[0.012]))
+        self._out.log("world/sensor/points", points3d(frame.points_xyz, class_ids=cls, radii=[0.012]))
         segments = view.segments(frame, records, seg_idx, seg_obj) if seg_idx.size else no_points()
         self._out.log("world/sensor/segments", segments)
 
@@ -280,21 +286,21 @@ class RerunSink:
         t = len(tracks)
         if t == 0:
             rec.log("world/tracks", no_boxes(), _track_values(tracks))
-            rec.log("world/tracks/velocity", rr.Arrows3D(origins=Z3, vectors=Z3))
-            rec.log("world/tracks/trails", rr.LineStrips3D([]))
+            rec.log("world/tracks/velocity", arrows3d(origins=Z3, vectors=Z3))
+            rec.log("world/tracks/trails", line_strips3d([]))
             return
         floor_from_sensor = self._floor_from_sensor if self._floor_from_sensor is not None else np.eye(4)
         rot, off = floor_from_sensor[:3, :3], floor_from_sensor[:3, 3]
         centers = (tracks.centers @ rot.T + off).astype(np.float32)
         colors = PALETTE[tracks.ids % len(PALETTE)]
         labels = [f"T{i}" if miss == 0 else f"T{i} (coasting {miss})" for i, miss in zip(tracks.ids.tolist(), tracks.misses.tolist())]
-        rec.log("world/tracks", rr.Boxes3D(centers=centers, sizes=tracks.sizes, colors=colors, labels=labels,
-                                           class_ids=[TRACK], radii=[0.025], fill_mode=VEILED),
+        rec.log("world/tracks", boxes3d(centers=centers, sizes=tracks.sizes, colors=colors, labels=labels,
+                                        class_ids=[TRACK], radii=[0.025], fill_mode=VEILED),
                 _track_values(tracks))
         vel = np.column_stack([tracks.velocities, np.zeros(t, np.float32)]).astype(np.float32)
-        rec.log("world/tracks/velocity", rr.Arrows3D(origins=centers, vectors=vel, colors=colors, radii=[0.015]))
+        rec.log("world/tracks/velocity", arrows3d(origins=centers, vectors=vel, colors=colors, radii=[0.015]))
         trails = [(trail @ rot.T + off).astype(np.float32) for trail in tracks.trails]
-        rec.log("world/tracks/trails", rr.LineStrips3D(trails, colors=colors[: len(trails)], radii=[0.015]))
+        rec.log("world/tracks/trails", line_strips3d(trails, colors=colors[: len(trails)], radii=[0.015]))
 
     def _log_stats(self, result: FrameResult) -> None:
         total = 0.0
@@ -374,9 +380,9 @@ def _has_footer(path: Path) -> bool:
         return False
 
 
-def _track_values(tracks: Any) -> rr.AnyValues:
-    return rr.AnyValues(track_id=arr(tracks.ids, len(tracks), pa.int32()), misses=arr(tracks.misses, len(tracks), pa.int32()),
-                        score=arr(tracks.scores, len(tracks)))
+def _track_values(tracks: Any) -> Batches:
+    return any_values(track_id=arr(tracks.ids, len(tracks), pa.int32()), misses=arr(tracks.misses, len(tracks), pa.int32()),
+                      score=arr(tracks.scores, len(tracks)))
 
 
 # -- the viewer binary and the web server ------------------------------------------------------------

@@ -43,13 +43,17 @@ from rrtrack.sinks.rerun.common import (
     F32,
     SEGMENT_RADIUS_M,
     WIRE,
+    Batches,
     Membership,
     Series,
+    any_values,
     arr,
+    boxes3d,
     markdown,
     no_boxes,
     no_points,
     nullable,
+    points3d,
 )
 from rrtrack.types import Frame, FrameResult, SvmRecords
 
@@ -76,7 +80,7 @@ class SvmView:
         assoc, m = records.association, len(records.clusters)
         return Membership(None, records.kept, records.clusters.labels, assoc.person if len(assoc.person) == m else None)
 
-    def segments(self, frame: Frame, records: SvmRecords, point_index: np.ndarray, point_object: np.ndarray) -> rr.Points3D:
+    def segments(self, frame: Frame, records: SvmRecords, point_index: np.ndarray, point_object: np.ndarray) -> Batches:
         """The points of the human-size clusters, in their cluster's decision colour. Those of the
         clusters the size filter dropped (walls, furniture: most of the scan) stay "in an object"
         in the scan, inside their grey boxes, rather than a second copy."""
@@ -85,7 +89,7 @@ class SvmView:
         point_index, seg_cls = point_index[keep], seg_cls[keep]
         if not point_index.size:
             return no_points()
-        return rr.Points3D(frame.points_xyz[point_index], class_ids=seg_cls, radii=[SEGMENT_RADIUS_M])
+        return points3d(frame.points_xyz[point_index], class_ids=seg_cls, radii=[SEGMENT_RADIUS_M])
 
     def log(self, result: FrameResult, records: SvmRecords | None) -> None:
         """The frame's records (None: empty batches, the frame has none)."""
@@ -108,9 +112,9 @@ class SvmView:
         # (wall pieces, furniture) would bury them; their numbers are in the table and values.
         shown = [label if c != CLUSTER_NOT_HUMAN_SIZE else "" for label, c in zip(labels, cls.tolist())]
         rec.log("world/sensor/clusters",
-                rr.Boxes3D(centers=(clusters.mins + clusters.maxs) / 2, sizes=clusters.extents_m, class_ids=cls, labels=shown,
-                           radii=np.where(cls == CLUSTER_NOT_HUMAN_SIZE, np.float32(0.004), np.float32(0.012)),
-                           fill_mode=WIRE),
+                boxes3d(centers=(clusters.mins + clusters.maxs) / 2, sizes=clusters.extents_m, class_ids=cls, labels=shown,
+                        radii=np.where(cls == CLUSTER_NOT_HUMAN_SIZE, np.float32(0.004), np.float32(0.012)),
+                        fill_mode=WIRE),
                 _cluster_values(info, m))
         rec.log("votes", markdown(_clusters_table(info, labels, records.decisions)))
 
@@ -126,7 +130,7 @@ class SvmView:
         trained = bool(getattr(records.decisions, "trained", False))
         counts.update(step, trained=trained)
         training = step.training
-        rec.log("learning/step", rr.AnyValues(
+        rec.log("learning/step", any_values(
             accepted=pa.array([sum(d.accepted for d in decisions)], pa.int32()), dropped=pa.array([step.dropped], pa.int32()),
             expired=pa.array([step.expired], pa.int32()),
             training=pa.array([training.index if training is not None else -1], pa.int32()),
@@ -230,13 +234,13 @@ def _cluster_labels(info: _ClusterInfo, cls: np.ndarray) -> list[str]:
     return out
 
 
-def _cluster_values(info: _ClusterInfo | None, m: int) -> rr.AnyValues:
+def _cluster_values(info: _ClusterInfo | None, m: int) -> Batches:
     """The numbers behind each cluster's decision, one value per cluster (box instance)."""
     def a(name: str, dtype: pa.DataType = F32) -> pa.Array:
         return arr(getattr(info, name) if info is not None else None, m, dtype)
 
     ext = info.extents_m if info is not None else np.zeros((m, 3), np.float32)
-    return rr.AnyValues(
+    return any_values(
         cluster=pa.array(np.arange(m, dtype=np.int32)),
         person=a("person", pa.bool_()),
         classified_person=a("classified_person", pa.bool_()),
@@ -270,10 +274,10 @@ def _clusters_table(info: _ClusterInfo, labels: list[str], decisions: Any) -> st
     return "\n".join(rows)
 
 
-def _decision_values(decisions: tuple[Any, ...]) -> rr.AnyValues:
+def _decision_values(decisions: tuple[Any, ...]) -> Batches:
     """The experts' verdicts of one step, one instance per (track, expert)."""
     n = len(decisions)
-    return rr.AnyValues(
+    return any_values(
         track_id=pa.array([d.track_id for d in decisions], pa.int32()),
         expert=pa.array([d.expert for d in decisions], pa.string()),
         label=pa.array([d.label for d in decisions], pa.int8()),

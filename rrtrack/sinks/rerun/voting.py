@@ -49,13 +49,17 @@ from rrtrack.sinks.rerun.common import (
     VOTE_BACKGROUND,
     VOTE_PERSON,
     WIRE,
+    Batches,
     Membership,
     Series,
+    any_values,
     arr,
+    boxes3d,
     markdown,
     no_boxes,
     no_points,
     nullable,
+    points3d,
 )
 from rrtrack.types import Frame, FrameResult, VotingRecords
 
@@ -89,9 +93,9 @@ class VotingView:
     def membership(self, records: VotingRecords) -> Membership:
         return Membership(records.foreground, records.roi_index, records.objects.point_object, _person(records))
 
-    def segments(self, frame: Frame, records: VotingRecords, point_index: np.ndarray, point_object: np.ndarray) -> rr.Points3D:
+    def segments(self, frame: Frame, records: VotingRecords, point_index: np.ndarray, point_object: np.ndarray) -> Batches:
         """The points of each object, in the object's palette colour."""
-        return rr.Points3D(frame.points_xyz[point_index], colors=PALETTE[point_object % len(PALETTE)], radii=[SEGMENT_RADIUS_M])
+        return points3d(frame.points_xyz[point_index], colors=PALETTE[point_object % len(PALETTE)], radii=[SEGMENT_RADIUS_M])
 
     def log(self, result: FrameResult, records: VotingRecords | None) -> None:
         """The frame's records (None: empty batches, the frame has none)."""
@@ -106,8 +110,8 @@ class VotingView:
             if boxes is None or len(boxes) == 0:
                 self.rec.log(path, no_boxes())
             else:
-                self.rec.log(path, rr.Boxes3D(centers=boxes.centers, sizes=boxes.sizes, class_ids=[cid], radii=[0.008],
-                                              fill_mode=WIRE, show_labels=False))
+                self.rec.log(path, boxes3d(centers=boxes.centers, sizes=boxes.sizes, class_ids=[cid], radii=[0.008],
+                                           fill_mode=WIRE, show_labels=False))
 
     def _log_voxels(self, voxels: Any) -> None:
         if voxels is None or len(voxels) == 0:
@@ -115,7 +119,7 @@ class VotingView:
             return
         colors = (np.abs(voxels.normals) * 255).astype(np.uint8)
         radii = np.clip(0.5 * (voxels.maxs - voxels.mins).max(axis=1), 0.015, 0.1).astype(np.float32)
-        self.rec.log("world/voxels", rr.Points3D(voxels.centers, colors=colors, radii=radii))
+        self.rec.log("world/voxels", points3d(voxels.centers, colors=colors, radii=radii))
 
     def _log_objects(self, records: VotingRecords | None) -> None:
         rec = self.rec
@@ -140,14 +144,14 @@ class VotingView:
         cls = np.where(kept, OBJECT_KEPT, np.where(person, OBJECT_PERSON, OBJECT_BACKGROUND)).astype(np.uint16)
         labels = _object_labels(m, person, kept, track_id, votes)
         centers, sizes = objects.box_centers, objects.sizes
-        rec.log("world/objects", rr.Boxes3D(centers=centers, sizes=sizes, class_ids=cls, labels=labels, radii=[0.012],
-                                            fill_mode=WIRE),
+        rec.log("world/objects", boxes3d(centers=centers, sizes=sizes, class_ids=cls, labels=labels, radii=[0.012],
+                                         fill_mode=WIRE),
                 _object_values(objects, votes, (person, kept, track_id), m, assoc))
         top = objects.maxs[:, 2]
         for k, name in enumerate(VOTES):
             marker = np.column_stack([centers[:, 0], centers[:, 1], top + (k + 1.0) * 1.4 * _VOTE_MARKER_M]).astype(np.float32)
             vote_cls = _VOTE_CLASS[getattr(votes, name).astype(np.int64) + 1] if votes is not None else np.full(m, VOTE_ABSTAIN, np.uint16)
-            rec.log(f"world/votes/{name}", rr.Boxes3D(centers=marker, sizes=[(_VOTE_MARKER_M,) * 3], class_ids=vote_cls,
+            rec.log(f"world/votes/{name}", boxes3d(centers=marker, sizes=[(_VOTE_MARKER_M,) * 3], class_ids=vote_cls,
                                                        fill_mode=rr.components.FillMode.Solid, show_labels=False),
                     _vote_values(name, votes, m))
         rec.log("votes", markdown(_votes_table(objects, votes, labels, _pair_terms(assoc, m))))
@@ -207,7 +211,7 @@ def _pair_text(terms: dict[str, np.ndarray | None], i: int) -> str:
 
 
 def _object_values(objects: Any, votes: Any, decision: tuple[np.ndarray, np.ndarray, np.ndarray] | None, m: int,
-                   assoc: Any = None) -> rr.AnyValues:
+                   assoc: Any = None) -> Batches:
     """Every number behind each object's votes and its pairing with a track, one value per object (box instance)."""
     def o(name: str, dtype: pa.DataType = F32) -> pa.Array:
         return arr(getattr(objects, name) if objects is not None else None, m, dtype)
@@ -219,7 +223,7 @@ def _object_values(objects: Any, votes: Any, decision: tuple[np.ndarray, np.ndar
     reasons = list(votes.reasons) if votes is not None else [""] * m
     terms = {f"pair_{name}": nullable(a, m) for name, a in _pair_terms(assoc, m).items()}
     contested = assoc.contested if assoc is not None and assoc.contested is not None and len(assoc.contested) == m else None
-    return rr.AnyValues(
+    return any_values(
         object=pa.array(np.arange(m, dtype=np.int32)),
         person=arr(person, m, pa.bool_()),
         kept_by_track=arr(kept, m, pa.bool_()),
@@ -253,7 +257,7 @@ def _object_values(objects: Any, votes: Any, decision: tuple[np.ndarray, np.ndar
     )
 
 
-def _vote_values(name: str, votes: Any, m: int) -> rr.AnyValues:
+def _vote_values(name: str, votes: Any, m: int) -> Batches:
     """One classifier's vote per object and the numbers it used."""
     values: dict[str, pa.Array] = {
         "object": pa.array(np.arange(m, dtype=np.int32)),
@@ -264,7 +268,7 @@ def _vote_values(name: str, votes: Any, m: int) -> rr.AnyValues:
         values[field] = arr(getattr(votes, field) if votes is not None else None, m, dtype)
     if name == "shape":
         values["reason"] = pa.array(list(votes.reasons) if votes is not None else [""] * m, pa.string())
-    return rr.AnyValues(**values)
+    return any_values(**values)
 
 
 def _votes_table(objects: Any, votes: Any, labels: list[str], terms: dict[str, np.ndarray | None]) -> str:
