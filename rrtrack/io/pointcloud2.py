@@ -252,7 +252,22 @@ def encode_cloud(
         layout.append((time_name, "u4" if ns_time else "f4"))
     layout += [(name, kind) for name, kind, _, _ in extra]
     dtype = np.dtype([(n, "<" + t) for n, t in layout])
-    target: np.ndarray | slice
+    # The points' records side by side first, then (organized) put on the grid in one scatter of
+    # whole records: a field at a time through the grid's index took three times as long.
+    points = np.empty(len(frame), dtype)
+    for k, c in enumerate("xyz"):
+        points[c] = frame.points_xyz[:, k]
+    if frame.intensity is not None:
+        points["intensity"] = frame.intensity
+    if frame.ring is not None:
+        points["ring"] = frame.ring
+    if frame.point_time_s is not None:
+        if ns_time:
+            points[time_name] = np.clip(np.round(frame.point_time_s.astype(np.float64) * 1e9), 0, 2**32 - 1)
+        else:
+            points[time_name] = frame.point_time_s
+    for name, _, values, _ in extra:
+        points[name] = values
     if frame.is_organized:
         assert frame.shape is not None and frame.row is not None and frame.col is not None
         h, w = frame.shape
@@ -260,24 +275,11 @@ def encode_cloud(
         for name, _, _, fill in extra:
             if fill:
                 records[name] = fill
-        target = frame.row.astype(np.int64) * w + frame.col.astype(np.int64)
+        grid = frame.row.astype(np.int64) * w + frame.col.astype(np.int64)
+        records.view(np.uint8).reshape(-1, dtype.itemsize)[grid] = points.view(np.uint8).reshape(-1, dtype.itemsize)
     else:
         h, w = 1, len(frame)
-        records = np.zeros(w, dtype)
-        target = slice(None)
-    for k, c in enumerate("xyz"):
-        records[c][target] = frame.points_xyz[:, k]
-    if frame.intensity is not None:
-        records["intensity"][target] = frame.intensity
-    if frame.ring is not None:
-        records["ring"][target] = frame.ring
-    if frame.point_time_s is not None:
-        if ns_time:
-            records[time_name][target] = np.clip(np.round(frame.point_time_s.astype(np.float64) * 1e9), 0, 2**32 - 1)
-        else:
-            records[time_name][target] = frame.point_time_s
-    for name, _, values, _ in extra:
-        records[name][target] = values
+        records = points
     fields = tuple(PointField(n, dtype.fields[n][1], t) for n, t in layout)
     return CloudBuffer(
         fields=fields,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import struct
 import time
 import types
@@ -94,7 +95,7 @@ class McapArchiveSink:
             (a stages archive, `rrtrack run --archive stages`).
 
     Attributes:
-        bytes_per_stage: stage name -> serialized message bytes per frame (one entry per frame,
+        bytes_per_stage: stage name -> serialized message bytes per frame (one entry per frame, a list-like array;
             0 where the stage wrote nothing): "input" is the cloud as the driver published it,
             "membership" the two per-point fields, then the method's stages (`STAGE_OF_TOPIC`).
         bytes_per_topic: the same per topic.
@@ -131,6 +132,7 @@ class McapArchiveSink:
         # set far above a frame. Older mcap has no flush(): a chunk per message, closed at once.
         self._can_flush = callable(getattr(Writer, "flush", None))
         self._writer = Writer(self._file, chunk_size=1 << 30 if self._can_flush else 1, compression=_COMPRESSION[compression])
+        _keep_chunk_indexes_packed(self._writer)
         self._zstd = _zstd_module(zstd_level)
         self._writer.start(profile="ros2" if keep_input else "", library="rrtrack")
         self._writer.add_metadata(ARCHIVE_METADATA, {
@@ -164,10 +166,12 @@ class McapArchiveSink:
         self._pending = 0
         self._closed = False
         self.frames = 0
-        self.bytes_per_stage: dict[str, list[int]] = defaultdict(list)
-        self.bytes_per_topic: dict[str, list[int]] = defaultdict(list)
-        self.write_ms: list[float] = []
-        self.file_bytes: list[int] = []
+        # One number a frame each, kept for the whole run: in arrays (8 bytes a number, where a list
+        # of ints took ~36: ~1 kB a frame over the stages and topics; 10,000 frames, 10 MB).
+        self.bytes_per_stage: dict[str, list[int]] = defaultdict(_Column)
+        self.bytes_per_topic: dict[str, list[int]] = defaultdict(_Column)
+        self.write_ms: list[float] = _Column("d")
+        self.file_bytes: list[int] = _Column()
 
     # -- writing -----------------------------------------------------------------------------------
 
@@ -358,3 +362,62 @@ def _append_row(table: dict[str, list[int]], row: dict[str, int], frames: int) -
         column = table[key]
         column.extend([0] * (frames - 1 - len(column)))
         column.append(row.get(key, 0))
+
+
+class _Column(array.array):  # type: ignore[type-arg]
+    """A list of numbers, one a frame, as an array (int64 by default): equal to the list of the same numbers."""
+
+    def __new__(cls, typecode: str = "q", *args: Any) -> _Column:
+        return super().__new__(cls, typecode, *args)
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (list, tuple)):
+            return self.tolist() == list(other)
+        return super().__eq__(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+class _PackedChunkIndexes:
+    """The mcap writer's chunk indexes (the summary's ChunkIndex records, one a chunk: a frame) kept as
+    their record bytes, ~200 bytes a chunk, where the writer's own list of ChunkIndex objects with a dict
+    of the channels' message-index offsets took ~1.3 kB (13 MB over 10,000 frames). The summary it
+    writes at `finish` is the same bytes: each record is written by the ChunkIndex's own `write`."""
+
+    def __init__(self) -> None:
+        self._data = bytearray()
+        self._ends = array.array("q")
+
+    def append(self, index: Any) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        self._data += builder.end()
+        self._ends.append(len(self._data))
+
+    def __len__(self) -> int:
+        return len(self._ends)
+
+    def __iter__(self) -> Iterator[Any]:
+        start = 0
+        for end in self._ends:
+            yield _Record(self._data[start:end])
+            start = end
+
+
+class _Record:
+    """A record already serialized: written as it is."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes | bytearray) -> None:
+        self.data = data
+
+    def write(self, builder: RecordBuilder) -> None:
+        builder.write(self.data)
+
+
+def _keep_chunk_indexes_packed(writer: Writer) -> None:
+    """Have the writer keep its chunk indexes packed (`_PackedChunkIndexes`), where its version keeps them in a list."""
+    name = "_Writer__chunk_indices"
+    if isinstance(getattr(writer, name, None), list) and not getattr(writer, name):
+        setattr(writer, name, _PackedChunkIndexes())

@@ -93,7 +93,10 @@ _NEVER_S = 365 * 24 * 3600.0  # a batcher tick that never fires during a run
 #   page a large record in by its index: that choice (`footer=False`, for a live run that never
 #   ends) is left to the caller.
 # Cut by size and rows only, never by time: the same results give the same chunks.
-_COLUMN_ROWS = 500
+# 200 rows: what an entity holds is at its most by frame 200 (past 500 frames, 10,000 VLP-16 frames of
+# replay grew +15.6 % with 500 rows, the rows held until frame ~1000), for ~1.5 MB more footer
+# manifest over 10,000 frames (more chunks of the entities cut by rows).
+_COLUMN_ROWS = 200
 _COLUMN_BYTES = 2 * 1024 * 1024
 _FLUSH_NUM_ROWS = 200
 _FLUSH_NUM_BYTES = 8 * 1024 * 1024
