@@ -12,6 +12,8 @@ from rrtrack.sinks.rerun.common import (
     VEILED,
     WIRE,
     Z3,
+    _array,
+    _constant_key,
     _nbytes,
     any_values,
     arrows3d,
@@ -130,3 +132,16 @@ def test_nbytes_is_arrows() -> None:
     ]
     for a in arrays:
         assert _nbytes(a) == a.nbytes, a.type
+
+
+def test_shortcuts_give_the_sdks_arrays() -> None:
+    """A float32 (N, 3) array and the constants (converted once, then reused) as the SDK converts them."""
+    c = rr.components
+    for batch, value in ((c.Position3DBatch, P), (c.HalfSize3DBatch, P[:0]), (c.Vector3DBatch, P[::2]),
+                         (c.RadiusBatch, [0.012]), (c.RadiusBatch, [1]), (c.ClassIdBatch, [40]), (c.ClassIdBatch, (3,)),
+                         (c.FillModeBatch, WIRE), (c.FillModeBatch, VEILED), (c.ShowLabelsBatch, False),
+                         (c.HalfSize3DBatch, [(0.07, 0.07, 0.07)])):
+        for _ in range(2):  # the second time from the cache
+            got, want = _array(batch, value), batch(value).as_arrow_array()
+            assert got.type == want.type and got.equals(want), (batch, value)
+    assert _constant_key(np.float32(1.0)) is None and _constant_key([0.1] * 5) is None and _constant_key([[1, 2]]) is None

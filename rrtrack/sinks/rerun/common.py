@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 from typing import Any
 
@@ -118,12 +119,55 @@ def batches(archetype: type, **values: Any) -> Batches:
         value = values.pop(name, None)
         if value is None:
             continue
-        dtype = batch._ARROW_DATATYPE
-        row.append((descriptor, value if isinstance(value, pa.Array) and value.type == dtype
-                    else batch._native_to_pa_array(value, dtype)))
+        row.append((descriptor, _array(batch, value)))
     if values:
         raise TypeError(f"{archetype.__name__} has no components {sorted(values)}")
     return Batches(tuple(row))
+
+
+_CONSTANTS: dict[tuple[Any, Any], pa.Array] = {}
+
+
+def _array(batch: Any, value: Any) -> pa.Array:
+    """`batch(value).as_arrow_array()`: the component batch class's own conversion, but for two shortcuts that give its
+    very array -- a float32 (N, 3) array as the vectors' list array (the conversion's own last step), and a constant
+    (a few numbers, an enum value) converted once."""
+    dtype = batch._ARROW_DATATYPE
+    if isinstance(value, pa.Array) and value.type == dtype:
+        return value
+    if type(value) is np.ndarray:
+        if dtype == _VEC3 and value.dtype == np.float32 and value.ndim == 2 and value.shape[1] == 3:
+            return pa.FixedSizeListArray.from_arrays(np.ascontiguousarray(value).reshape(-1), type=dtype)
+        return batch._native_to_pa_array(value, dtype)
+    key = _constant_key(value)
+    if key is None:
+        return batch._native_to_pa_array(value, dtype)
+    key = (batch, key)
+    array = _CONSTANTS.get(key)
+    if array is None:
+        array = _CONSTANTS[key] = batch._native_to_pa_array(value, dtype)
+    return array
+
+
+_VEC3 = pa.list_(pa.field("item", pa.float32(), nullable=False), 3)
+
+
+def _constant_key(value: Any) -> Any:
+    """A key for a constant component value (a list or tuple of a few numbers, or of tuples of them; an enum
+    member; a bool), None for anything else."""
+    if isinstance(value, (bool, enum.Enum)):
+        return (type(value), value)
+    if type(value) in (list, tuple) and len(value) <= 4:
+        items = []
+        for v in value:
+            if type(v) in (int, float):
+                items.append((type(v), v))
+            elif type(v) is tuple and len(v) <= 4 and all(type(x) in (int, float) for x in v):
+                items.append(tuple((type(x), x) for x in v))
+            else:
+                return None
+        return (type(value), tuple(items))
+    return None
 
 
 def points3d(positions: Any, **values: Any) -> Batches:
@@ -188,9 +232,15 @@ def no_points() -> Batches:
 
 def arr(a: np.ndarray | None, m: int, dtype: pa.DataType = F32) -> pa.Array:
     """A typed arrow array (typed even when empty, so the component keeps one type); zeros for None."""
+    np_type = _NUMPY_TYPE.get(dtype)
+    if np_type is None:
+        np_type = _NUMPY_TYPE[dtype] = dtype.to_pandas_dtype()
     if a is None:
-        return pa.array(np.zeros(m, dtype.to_pandas_dtype()), dtype)
-    return pa.array(np.asarray(a, dtype.to_pandas_dtype()), dtype)
+        return pa.array(np.zeros(m, np_type), dtype)
+    return pa.array(np.asarray(a, np_type), dtype)
+
+
+_NUMPY_TYPE: dict[pa.DataType, Any] = {}
 
 
 def nullable(a: np.ndarray | None, m: int) -> pa.Array:
