@@ -261,12 +261,23 @@ def test_cli_unknown_case_names_it_and_the_list(tmp_path: Path, capsys: pytest.C
     (["sim", "case1", "--duration", "0", "-o", "x.mcap"], "duration"),
     (["sim", "case1", "--duration", "ten", "-o", "x.mcap"], "ten"),
     (["sim", "case1"], "nothing to write"),
+    (["sim", "case1", "--sensor", "all", "-o", "x.mcap"], "name one sensor"),
 ])
 def test_cli_bad_options_exit_1(argv: list[str], word: str, capsys: pytest.CaptureFixture[str]) -> None:
     """Unknown sensor, bad duration and nothing to write are one-line configuration errors."""
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert word in err and "Traceback" not in err
+
+
+def test_sim_all_with_sensor_all_writes_both_sensors(tmp_path: Path) -> None:
+    """`rrtrack sim all --sensor all` is `rrtrack sim all`: every case for both sensors."""
+    from rrtrack.sim.cases import CASES
+    from rrtrack.sim.sensors import SENSORS
+
+    assert main(["sim", "all", "--sensor", "all", "--duration", "0.2", "-o", str(tmp_path)]) == 0
+    made = sorted(p.name for p in tmp_path.glob("*.mcap"))
+    assert made == sorted(f"{c}_{s}.mcap" for c in CASES for s in SENSORS)
 
 
 def test_build_case_raises_config_error() -> None:

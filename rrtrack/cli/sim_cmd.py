@@ -31,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("case", nargs="?", metavar="CASE", help="case name (see --list), or 'all' for every case")
     p.add_argument("-o", "--output", metavar="OUT", help="MCAP file to write (a folder for 'all')")
-    p.add_argument("--sensor", default=None, help="os1-32 (default) or vlp-16; 'all' makes both unless given")
+    p.add_argument("--sensor", default=None, help="os1-32 (default) or vlp-16; for CASE 'all': both, unless one is given")
     p.add_argument("--seed", type=int, default=0, help="random seed (people, paths, noise); default 0")
     p.add_argument("--duration", default=None, metavar="S", help="seconds to record (default: the case's length)")
     p.add_argument("--height", default="1.2", metavar="M", help="sensor height above the floor, metres (default 1.2)")
@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         pic_dir = Path(args.picture) if args.picture else None
         if pic_dir is not None:
             pic_dir.mkdir(parents=True, exist_ok=True)
-        sensors = [args.sensor] if args.sensor else list(SENSORS)
+        sensors = [args.sensor] if args.sensor not in (None, "all") else list(SENSORS)
         for sensor_name in sensors:
             sensor = sensor_by_name(sensor_name, height or 1.2)
             for name in CASES:
@@ -144,6 +144,9 @@ def run(args: argparse.Namespace) -> int:
                 if pic_dir is not None:
                     _picture(scenario, pic_dir / f"{name}_{sensor.name}.png", picture_time)
         return 0
+    if args.sensor == "all":
+        raise ConfigError("--sensor", "'all' makes both sensors' recordings of every case (rrtrack sim all -o DIR)",
+                          f"for {args.case}, name one sensor: " + " or ".join(SENSORS))
     sensor = sensor_by_name(args.sensor or "os1-32", height or 1.2)
     scenario = build_case(args.case, sensor, seed=args.seed, duration_s=duration)
     if args.packets is not None and sensor.name != "vlp-16":
