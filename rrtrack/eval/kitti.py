@@ -63,9 +63,8 @@ KITTI_TRACKER_PARAMS = replace(TrackerParams(), confirm_hits=2, velocity_std_mps
 @dataclass(frozen=True, slots=True)
 class CameraView:
     """The field of view the detections come from (PointRCNN on KITTI sees what the left colour
-    camera sees): a track whose position lies outside it is out of sight, as one behind an
-    occluder is indoors -- the tracker keeps it without reporting it and may pick it up again
-    where it comes back (`TrackerParams.max_occluded_misses`, `occluded_speed_mps`).
+    camera sees): a track whose position lies outside it is not reported (`track_detections`),
+    while the tracker keeps it as any track it has no detection for.
 
     Attributes:
         fx_px, cx_px: focal length and principal point along the image rows, pixels.
@@ -87,13 +86,6 @@ class CameraView:
         u = self.cx_px - self.fx_px * xy_up[:, 1] / x
         slack = self.fx_px * self.margin_m / x
         return ahead & (u >= -slack) & (u <= self.width_px + slack)
-
-    def hidden(self, tracks: list[Any]) -> dict[int, bool]:
-        """`tracking.evidence.OcclusionScene.hidden`'s contract: which tracks are out of sight."""
-        if not tracks:
-            return {}
-        seen = self.sees(np.array([t.xy for t in tracks]))
-        return {t.track_id: not bool(s) for t, s in zip(tracks, seen)}
 
 
 #: KITTI's left colour camera (P2 of the 2011_09_26 calibration the tracking sequences use,

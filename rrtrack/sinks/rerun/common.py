@@ -81,7 +81,7 @@ class Batches:
     `AnyValues` of 28 values, some 3 ms a frame of the .rrd writer's); the arrays themselves are
     the SDK's own conversions (`_native_to_pa_array` of each component's batch class), in the
     archetype's field order under the archetype's descriptors, so the rows are the same
-    (tests/test_rerun_rows.py compares every builder with its archetype). Logged like an
+    (tests/test_rerun_batches.py compares every builder with its archetype). Logged like an
     archetype (`RecordingStream.log`, `Rows.log`).
     """
 
