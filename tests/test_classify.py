@@ -53,7 +53,8 @@ def _scan(shapes: list[np.ndarray], rng: np.random.Generator) -> tuple[np.ndarra
     return (d[ok] * t[ok, None]).astype(np.float32), rows[ok], cols[ok], t[ok].astype(np.float32)
 
 
-def _classify_scene(shapes: list, keep_xy: tuple[float, float, float, float], rng: np.random.Generator):  # type: ignore[no-untyped-def]
+def _classify_scene(shapes: list, keep_xy: tuple[float, float, float, float], rng: np.random.Generator,  # type: ignore[no-untyped-def]
+                    *, split_gap_m: float = 0.1):
     pts, rows, cols, rng_m = _scan(shapes, rng)
     image = scatter_min(rows, cols, rng_m, (ROWS, COLS))
     floor = pts.copy()
@@ -63,7 +64,8 @@ def _classify_scene(shapes: list, keep_xy: tuple[float, float, float, float], rn
     p = floor[roi]
     vox = voxelize(p, None, rows=rows[roi], size_m=0.2, min_points=2, ground_normal_deg=20, ground_max_height_m=0.3)
     objs = segment(vox, p, voxel_size_m=0.2, vertical_step_rad=np.deg2rad(33.2 / 31), min_voxels=3, min_points=15,
-                   intensity_sigmas=3, intensity_floor=1, split_min_major_m=0.7)
+                   intensity_sigmas=3, intensity_floor=1, split_min_major_m=0.7, split_gap_m=split_gap_m,
+                   azimuth_step_rad=2 * np.pi / COLS)
     view = SensorView(HEIGHT_M, float(ELEV.max()), float(ELEV.min()))
     votes = classify(objs, vox, p, point_range_m=rng_m[roi], point_row=rows[roi], point_col=cols[roi], range_image_m=image,
                      view=view, shape_params=ShapeParams(), normals_params=NormalsParams(), shade_params=ShadeParams())
@@ -144,3 +146,29 @@ def test_two_people_side_by_side_are_split(rng: np.random.Generator) -> None:
     assert len(objs) == 2
     assert votes.label.all()
     assert sorted(round(float(v), 1) for v in objs.centroids[:, 1]) == [-0.3, 0.3]
+
+
+def _trolley(x0: float, y0: float):  # type: ignore[no-untyped-def]
+    """A 0.6 x 1.0 m trolley, 0.95 m tall, its near corner at (x0, y0) (sensor frame)."""
+    return lambda d: _hit_box(d, np.array([x0, y0, -HEIGHT_M]), np.array([x0 + 0.6, y0 + 1.0, -HEIGHT_M + 0.95]))
+
+
+def test_person_beside_a_trolley_is_cut_free_at_the_empty_band(rng: np.random.Generator) -> None:
+    """A person 0.14 m from a trolley: the voxels chain them into one object 1.4 m long, too long for a
+    person; the band without points between them cuts it, though the trolley is not body-tall."""
+    scene = [*_person(3.0, 0.0), _trolley(2.8, 0.33)]
+    objs, votes = _classify_scene(scene, (2.0, 4.0, -1.0, 1.5), rng, split_gap_m=0.0)
+    assert len(objs) == 1 and not bool(votes.label[0]) and "major" in votes.reasons[0]
+    objs, votes = _classify_scene(scene, (2.0, 4.0, -1.0, 1.5), rng)
+    assert len(objs) == 2
+    person = int(np.argmin(np.abs(objs.centroids[:, 1])))
+    assert bool(votes.label[person]) and not bool(votes.label[1 - person])
+    assert abs(float(objs.centroids[person, 1])) < 0.05 and float(objs.maxs[1 - person, 1]) > 1.2
+
+
+def test_an_arm_held_out_leaves_no_empty_band(rng: np.random.Generator) -> None:
+    """An arm held out sideways at shoulder height joins the body: no band without points, one person."""
+    arm = lambda d: _hit_box(d, np.array([2.95, 0.15, 0.15]), np.array([3.05, 0.75, 0.25]))  # noqa: E731
+    objs, votes = _classify_scene([*_person(3.0, 0.0), arm], (2.0, 4.0, -1.0, 1.5), rng)
+    assert len(objs) == 1 and bool(votes.label[0])
+    assert float(objs.maxs[0, 1]) > 0.7

@@ -199,6 +199,7 @@ class VotingMethod(Method):
                        min_voxels=s.min_voxels, min_points=s.min_points, intensity_sigmas=s.intensity_sigmas,
                        intensity_floor=s.intensity_floor, split_min_major_m=s.split_min_major_m,
                        split_bin_m=s.split_bin_m, split_valley_ratio=s.split_valley_ratio,
+                       split_gap_m=s.split_gap_m, azimuth_step_rad=2 * np.pi / geometry.cols,
                        attach_fragments=s.attach_fragments)
 
     def _classify(self, objects: Objects, voxels: Voxels, scan: ScanPoints, roi_index: np.ndarray,

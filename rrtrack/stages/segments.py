@@ -31,6 +31,13 @@ class SegmentParams:
     split_min_major_m: float = 0.7
     split_bin_m: float = 0.05
     split_valley_ratio: float = 0.7
+    # A cut through an empty band -- no point at any height for this width (or for 2.5 azimuth
+    # steps at the object's range, if wider) -- separates two things even when one is low: a
+    # person beside a trolley, a chair or a low cabinet chains with it across the band (voxels
+    # reach 2 edges), and the pair is too long for a person. Both parts must be tall only for a
+    # cut through points (one person's arm held out makes a valley, but never an empty band: it
+    # joins the shoulder). 0 disables.
+    split_gap_m: float = 0.1
     # Intensity keeps apart touching things of different materials, but it also cuts a body where
     # skin meets the shirt: at range a head and shoulders are one or two voxels, a chain too small
     # to be an object, and the body left behind is too short for the shape model (measured: the
@@ -97,6 +104,8 @@ def segment(
     split_min_major_m: float = 0.0,
     split_bin_m: float = 0.05,
     split_valley_ratio: float = 0.5,
+    split_gap_m: float = 0.0,
+    azimuth_step_rad: float = 0.0,
     attach_fragments: bool = False,
 ) -> Objects:
     """Chain voxels into objects and measure each object.
@@ -112,6 +121,8 @@ def segment(
         intensity_floor: lower bound of the standard deviation used (sensor quantisation).
         split_min_major_m: objects at least this wide are searched for a cut between bodies
             (0 disables); split_bin_m / split_valley_ratio: the profile's bin and valley depth.
+        split_gap_m, azimuth_step_rad: a cut through an empty band this wide (and at least 2.5
+            azimuth steps at the object's range) needs no tall parts (`SegmentParams.split_gap_m`).
         attach_fragments: a chain too small to be an object (cut off by the intensity rule)
             joins the object whose voxels it touches most (`SegmentParams.attach_fragments`).
     """
@@ -150,7 +161,8 @@ def segment(
         # with it, and the cut is what frees them (measured: sim case 5 F1 0.84 vs 0.82 without).
         candidates = np.flatnonzero(np.maximum(objects.major_m, objects.minor_m) >= split_min_major_m).tolist()
         point_object, m2 = _split_wide(points, point_object, m, candidates, min_major_m=split_min_major_m,
-                                       bin_m=split_bin_m, valley_ratio=split_valley_ratio, min_part_points=min_points)
+                                       bin_m=split_bin_m, valley_ratio=split_valley_ratio, min_part_points=min_points,
+                                       gap_m=split_gap_m, azimuth_step_rad=azimuth_step_rad)
         if m2 != m:  # something was cut: re-measure; a voxel goes with (one of) its points
             voxel_object = _voxel_object(voxels.point_voxel, point_object, v)
             objects = measure(points, point_object, voxel_object, m2)
@@ -231,7 +243,7 @@ def measure(points: np.ndarray, point_object: np.ndarray, voxel_object: np.ndarr
 
 def _split_wide(
     points: np.ndarray, point_object: np.ndarray, m: int, candidates: list[int], *, min_major_m: float, bin_m: float,
-    valley_ratio: float, min_part_points: int,
+    valley_ratio: float, min_part_points: int, gap_m: float = 0.0, azimuth_step_rad: float = 0.0,
 ) -> tuple[np.ndarray, int]:
     """Split objects wider than one person at the deepest valley of their point profile.
 
@@ -239,7 +251,8 @@ def _split_wide(
     object's main horizontal axis, two bodies make two humps of points; where the profile between
     them drops below `valley_ratio` of the lower hump, the object is cut in two (repeatedly, so
     three people side by side become three objects). Not in the paper: added because side-by-side
-    walkers are a reported failure of voxel chaining.
+    walkers are a reported failure of voxel chaining. A cut through an empty band at least
+    `gap_m` wide (and 2.5 azimuth steps at the object's range) separates parts of any height.
     """
     out = point_object.copy()
     queue = list(candidates)
@@ -254,11 +267,19 @@ def _split_wide(
         # Both horizontal principal axes: two people walking diagonally to the sensor make an
         # object as deep as it is wide, and the valley lies along whichever axis joins them.
         z = pts[:, 2]
+        band_per_m, reach_m = 2.5 * azimuth_step_rad, float(np.hypot(*pts[:, :2].mean(axis=0)))
         # The profile is taken over the upper half of the object: two people make two torsos
         # there, while one person with legs apart or arms out has one torso in the middle.
         upper = z >= z.min() + 0.5 * (z.max() - z.min())
         for u in _principal_axes_coords(pts):
-            if np.ptp(u) < min_major_m or upper.sum() < 2 * min_part_points:
+            if np.ptp(u) < min_major_m:
+                continue
+            # Empty space between two things at every height: a cut whatever their heights.
+            if gap_m > 0 and (gap := _gap(u, min_part_points)) is not None \
+                    and gap[0] >= max(gap_m, band_per_m * reach_m):
+                best = (0.0, u > gap[1])
+                break
+            if upper.sum() < 2 * min_part_points:
                 continue
             cut = _valley(u[upper], min_extent_m=0.5 * min_major_m, bin_m=bin_m, valley_ratio=valley_ratio)
             if cut is None:
@@ -287,6 +308,18 @@ def _principal_axes_coords(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = pts[:, :2] - pts[:, :2].mean(axis=0)
     vecs = np.linalg.eigh(d.T @ d)[1]
     return d @ vecs[:, 1], d @ vecs[:, 0]
+
+
+def _gap(u: np.ndarray, min_part_points: int) -> tuple[float, float] | None:
+    """(width, cut position) of the widest empty stretch of u with `min_part_points` on each side."""
+    if u.size < 2 * min_part_points:
+        return None
+    s = np.sort(u)
+    d = np.diff(s)[min_part_points - 1: u.size - min_part_points]  # gaps after the k-th point, k >= min
+    if d.size == 0:
+        return None
+    k = int(np.argmax(d)) + min_part_points - 1
+    return float(d[k - min_part_points + 1]), 0.5 * float(s[k] + s[k + 1])
 
 
 def _valley(u: np.ndarray, *, min_extent_m: float, bin_m: float, valley_ratio: float) -> tuple[float, float] | None:
