@@ -53,6 +53,11 @@ class TrackerParams:
     position_std_m: float = 0.15
     velocity_std_mps: float = 1.0
     report_coast_frames: int = 3
+    # A track pays this much (metres of distance) for taking a background-voted object it may
+    # keep (`Detections.rescuable`) instead of a person: beside a trolley or a chair, a track
+    # takes the thing only when no person is near (sim non_person_motion OS1-32 seed 1: a track
+    # left its person for the trolley, 77 false reports).
+    rescue_cost_m: float = 0.3
     new_track_min_distance_m: float = 0.45
     trail_length: int = 50
     # A track born without evidence of motion -- while the background was being learned, or on
@@ -228,7 +233,13 @@ class Tracker:
         self._last_ns = None
 
     def gate_of(self, track: Track) -> float:
+        """The track's gate: it grows while the track misses, except for one still on probation
+        (`Track.born_learning`: it may be furniture, and a grown gate lets it jump onto another
+        thing and count the jump as travel -- sim following VLP-16 seed 2: a thing by the wall
+        jumped 0.9 m onto a chair and was then reported for 60 scans)."""
         p = self.params
+        if track.born_learning:
+            return p.gate_m
         return min(p.max_gate_m, p.gate_m + p.gate_growth_m_per_miss * track.misses)
 
     def set_occluded(self, flags: dict[int, bool]) -> None:
@@ -294,7 +305,8 @@ class Tracker:
             gates = np.array([self.gate_of(t) for t in tracks])
             pair = self._pair_terms(tracks, dist, looks[idx])
             big = 1e6
-            cost = np.where(dist <= gates[:, None], pair.sum(axis=2), big)
+            rescue = np.where(person[idx], 0.0, p.rescue_cost_m)
+            cost = np.where(dist <= gates[:, None], pair.sum(axis=2) + rescue[None, :], big)
             rows, cols = linear_sum_assignment(cost)
             for r, c in zip(rows, cols):
                 if cost[r, c] >= big:
