@@ -200,7 +200,6 @@ class VotingMethod(Method):
                        intensity_floor=s.intensity_floor, split_min_major_m=s.split_min_major_m,
                        split_bin_m=s.split_bin_m, split_valley_ratio=s.split_valley_ratio,
                        split_gap_m=s.split_gap_m, azimuth_step_rad=2 * np.pi / geometry.cols,
-                       split_min_part_share=s.split_min_part_share,
                        attach_fragments=s.attach_fragments)
 
     def _classify(self, objects: Objects, voxels: Voxels, scan: ScanPoints, roi_index: np.ndarray,

@@ -38,11 +38,6 @@ class SegmentParams:
     # cut through points (one person's arm held out makes a valley, but never an empty band: it
     # joins the shoulder). 0 disables.
     split_gap_m: float = 0.1
-    # A cut through points leaves each part at least this share of the object's points: close
-    # to the sensor a swinging arm makes a valley and, under a visible window cut short, stands
-    # as tall as a body, but it holds 10-17 % of the points (sim case 4 OS1-32 at 2 m: a second
-    # track born on the arm, which later took another person's identity). 0 disables.
-    split_min_part_share: float = 0.25
     # Intensity keeps apart touching things of different materials, but it also cuts a body where
     # skin meets the shirt: at range a head and shoulders are one or two voxels, a chain too small
     # to be an object, and the body left behind is too short for the shape model (measured: the
@@ -111,7 +106,6 @@ def segment(
     split_valley_ratio: float = 0.5,
     split_gap_m: float = 0.0,
     azimuth_step_rad: float = 0.0,
-    split_min_part_share: float = 0.0,
     attach_fragments: bool = False,
 ) -> Objects:
     """Chain voxels into objects and measure each object.
@@ -129,7 +123,6 @@ def segment(
             (0 disables); split_bin_m / split_valley_ratio: the profile's bin and valley depth.
         split_gap_m, azimuth_step_rad: a cut through an empty band this wide (and at least 2.5
             azimuth steps at the object's range) needs no tall parts (`SegmentParams.split_gap_m`).
-        split_min_part_share: a cut through points leaves each part this share of the points.
         attach_fragments: a chain too small to be an object (cut off by the intensity rule)
             joins the object whose voxels it touches most (`SegmentParams.attach_fragments`).
     """
@@ -169,8 +162,7 @@ def segment(
         candidates = np.flatnonzero(np.maximum(objects.major_m, objects.minor_m) >= split_min_major_m).tolist()
         point_object, m2 = _split_wide(points, point_object, m, candidates, min_major_m=split_min_major_m,
                                        bin_m=split_bin_m, valley_ratio=split_valley_ratio, min_part_points=min_points,
-                                       gap_m=split_gap_m, azimuth_step_rad=azimuth_step_rad,
-                                       min_part_share=split_min_part_share)
+                                       gap_m=split_gap_m, azimuth_step_rad=azimuth_step_rad)
         if m2 != m:  # something was cut: re-measure; a voxel goes with (one of) its points
             voxel_object = _voxel_object(voxels.point_voxel, point_object, v)
             objects = measure(points, point_object, voxel_object, m2)
@@ -252,7 +244,6 @@ def measure(points: np.ndarray, point_object: np.ndarray, voxel_object: np.ndarr
 def _split_wide(
     points: np.ndarray, point_object: np.ndarray, m: int, candidates: list[int], *, min_major_m: float, bin_m: float,
     valley_ratio: float, min_part_points: int, gap_m: float = 0.0, azimuth_step_rad: float = 0.0,
-    min_part_share: float = 0.0,
 ) -> tuple[np.ndarray, int]:
     """Split objects wider than one person at the deepest valley of their point profile.
 
@@ -295,7 +286,7 @@ def _split_wide(
                 continue
             ratio, threshold = cut
             right = u > threshold
-            if min(int(right.sum()), int((~right).sum())) < max(min_part_points, min_part_share * idx.size):
+            if right.sum() < min_part_points or (~right).sum() < min_part_points:
                 continue
             # Each part must stand as tall as a body: an arm held out (jumping jacks,
             # stretching) makes a valley too, but it hangs in the air.

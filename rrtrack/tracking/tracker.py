@@ -58,6 +58,13 @@ class TrackerParams:
     # takes the thing only when no person is near (sim non_person_motion OS1-32 seed 1: a track
     # left its person for the trolley, 77 false reports).
     rescue_cost_m: float = 0.3
+    # No track is born on a fragment: a person object within `fragment_gap_m` (footprint to
+    # footprint) of one a confirmed track took this scan, with under `fragment_share` of its
+    # visible area (`evidence.appearance`'s density) -- close to the sensor a swinging arm is cut
+    # off the body (sim case 4 OS1-32, 600 s: a track born on an arm at 2 m later took another
+    # person's identity, IDF1 0.65). 0 switches it off.
+    fragment_gap_m: float = 0.15
+    fragment_share: float = 0.3
     new_track_min_distance_m: float = 0.45
     trail_length: int = 50
     # A track born without evidence of motion -- while the background was being learned, or on
@@ -369,9 +376,13 @@ class Tracker:
             del t.trail[: -p.trail_length]
             survivors.append(t)
         self.tracks = survivors
-        # Births: person objects nobody took, not on top of an existing track.
+        # Births: person objects nobody took, not on top of an existing track, not a fragment.
+        confirmed_ids = [t.track_id for t in self.tracks if t.confirmed]
+        held = np.flatnonzero(taken & np.isin(track_of, confirmed_ids))
         for obj in np.flatnonzero(strong & ~taken):
             if any(np.linalg.norm(t.xy - centers_xy[obj]) < p.new_track_min_distance_m for t in self.tracks if t.hidden_misses == 0):
+                continue
+            if p.fragment_gap_m > 0 and held.size and self._fragment_of(obj, held, centers_xy, sizes_m, looks[:, 2]):
                 continue
             kf = motion.constant_velocity_filter(centers_xy[obj], position_std_m=p.position_std_m,
                                                  velocity_std_mps=p.velocity_std_mps, measurement_std_m=p.measurement_std_m)
@@ -390,6 +401,15 @@ class Tracker:
         return Association(track_of, kept, person | kept, cost_m=f32.sum(axis=1), distance_m=f32[:, 0],
                            height_m=f32[:, 1], width_m=f32[:, 2], density_m=f32[:, 3], intensity_m=f32[:, 4],
                            contested=contested)
+
+    def _fragment_of(self, obj: int, held: np.ndarray, centers_xy: np.ndarray, sizes_m: np.ndarray,
+                     density: np.ndarray) -> bool:
+        """Object `obj` lies beside one of the `held` objects with a small share of its area."""
+        p = self.params
+        half = 0.5 * (sizes_m[obj, :2][None, :] + sizes_m[held, :2])
+        gap = np.max(np.abs(centers_xy[held] - centers_xy[obj][None, :]) - half, axis=1)
+        small = density[obj] <= density[held] + np.log(p.fragment_share)
+        return bool(np.any((gap <= p.fragment_gap_m) & small))
 
     def _in_gates(self, tracks: list[Track], centers_xy: np.ndarray) -> np.ndarray:
         """bool (T, M): object j lies inside track i's gate around its prediction."""
