@@ -160,3 +160,56 @@ def test_reset_forgets_everything() -> None:
     for k in range(3):
         step(tr, k, [(2.0, 0.0)])
     assert reported_ids(tr) == [1]
+
+
+def test_a_track_takes_the_person_beside_a_rescuable_thing() -> None:
+    """A person 0.25 m from the prediction and a rescuable thing (a trolley) 0.05 m from it: the
+    track takes the person; with the rescue cost off it takes the nearer thing."""
+    for cost, want in ((TrackerParams().rescue_cost_m, 0), (0.0, 1)):
+        tr = Tracker(TrackerParams(rescue_cost_m=cost))
+        for k in range(5):
+            step(tr, k, [(2.0 + 0.1 * k, 0.0)])
+        assoc = step(tr, 5, [(2.5, 0.25), (2.5, 0.05)], person=[True, False], rescuable=[False, True])
+        assert assoc.track_id[want] == 1 and assoc.track_id[1 - want] == -1
+
+
+def test_a_track_on_probation_does_not_grow_its_gate() -> None:
+    """A track born while the background is learned (it may be furniture) keeps a 0.5 m gate over its
+    misses, so it cannot jump onto a thing 0.9 m away; a released track's gate grows."""
+    p = TrackerParams()
+    tr = Tracker(p)
+    for k in range(6):
+        step(tr, k, [(2.0, 0.0)], learning=True)
+    (t,) = tr.tracks
+    assert t.confirmed and t.born_learning
+    for k in range(6, 15):
+        step(tr, k, [])
+    assert tr.gate_of(t) == p.gate_m
+    assoc = step(tr, 15, [(2.9, 0.0)], person=[False], rescuable=[True])
+    assert assoc.track_id[0] == -1 and t.max_travel_m < p.static_release_m
+    t.born_learning = False
+    assert tr.gate_of(t) == min(p.max_gate_m, p.gate_m + p.gate_growth_m_per_miss * t.misses) > p.gate_m
+
+
+def _step_sized(tr: Tracker, k: int, xy: list[tuple[float, float]], sizes: list[tuple[float, float, float]],
+                density: list[float]):  # type: ignore[no-untyped-def]
+    stamp = k * DT_NS
+    tr.predict(stamp)
+    sz = np.array(sizes, float)
+    looks = np.full((len(xy), 4), np.nan)
+    looks[:, 0], looks[:, 1], looks[:, 2] = sz[:, 2], sz[:, :2].max(axis=1), density
+    dets = Detections.of(np.array(xy, float), sz, np.ones(len(xy), bool), appearance=looks)
+    return tr.update(dets, stamp, learning=False)
+
+
+def test_no_track_is_born_on_a_fragment_beside_a_tracked_person() -> None:
+    """An arm cut off 0.12 m beside a tracked person, with a fifth of the person's area, never starts
+    a track; a second person as visible as the first does, at the same place."""
+    person, arm = (0.5, 0.4, 1.7), (0.2, 0.3, 1.0)
+    for share, born in ((0.2, False), (1.0, True)):
+        tr = Tracker(TrackerParams())
+        for k in range(4):
+            _step_sized(tr, k, [(2.0, 0.0)], [person], [8.0])
+        for k in range(4, 10):
+            _step_sized(tr, k, [(2.0, 0.0), (2.0, 0.47)], [person, arm], [8.0, 8.0 + np.log(share)])
+        assert [t.track_id for t in tr.tracks if t.confirmed] == ([1, 2] if born else [1])
