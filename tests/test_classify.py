@@ -54,7 +54,7 @@ def _scan(shapes: list[np.ndarray], rng: np.random.Generator) -> tuple[np.ndarra
 
 
 def _classify_scene(shapes: list, keep_xy: tuple[float, float, float, float], rng: np.random.Generator,  # type: ignore[no-untyped-def]
-                    *, split_gap_m: float = 0.1):
+                    *, split_gap_m: float = 0.2):
     pts, rows, cols, rng_m = _scan(shapes, rng)
     image = scatter_min(rows, cols, rng_m, (ROWS, COLS))
     floor = pts.copy()
@@ -154,16 +154,16 @@ def _trolley(x0: float, y0: float):  # type: ignore[no-untyped-def]
 
 
 def test_person_beside_a_trolley_is_cut_free_at_the_empty_band(rng: np.random.Generator) -> None:
-    """A person 0.14 m from a trolley: the voxels chain them into one object 1.4 m long, too long for a
+    """A person 0.25 m from a trolley: the voxels chain them into one object 1.6 m long, too long for a
     person; the band without points between them cuts it, though the trolley is not body-tall."""
-    scene = [*_person(3.0, 0.0), _trolley(2.8, 0.33)]
+    scene = [*_person(3.0, -0.05), _trolley(2.8, 0.39)]
     objs, votes = _classify_scene(scene, (2.0, 4.0, -1.0, 1.5), rng, split_gap_m=0.0)
     assert len(objs) == 1 and not bool(votes.label[0]) and "major" in votes.reasons[0]
     objs, votes = _classify_scene(scene, (2.0, 4.0, -1.0, 1.5), rng)
     assert len(objs) == 2
-    person = int(np.argmin(np.abs(objs.centroids[:, 1])))
+    person = int(np.argmin(np.abs(objs.centroids[:, 1] + 0.05)))
     assert bool(votes.label[person]) and not bool(votes.label[1 - person])
-    assert abs(float(objs.centroids[person, 1])) < 0.05 and float(objs.maxs[1 - person, 1]) > 1.2
+    assert abs(float(objs.centroids[person, 1]) + 0.05) < 0.05 and float(objs.maxs[1 - person, 1]) > 1.2
 
 
 def test_an_arm_held_out_leaves_no_empty_band(rng: np.random.Generator) -> None:

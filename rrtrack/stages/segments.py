@@ -34,10 +34,12 @@ class SegmentParams:
     # A cut through an empty band -- no point at any height for this width (or for 2.5 azimuth
     # steps at the object's range, if wider) -- separates two things even when one is low: a
     # person beside a trolley, a chair or a low cabinet chains with it across the band (voxels
-    # reach 2 edges), and the pair is too long for a person. Both parts must be tall only for a
-    # cut through points (one person's arm held out makes a valley, but never an empty band: it
-    # joins the shoulder). 0 disables.
-    split_gap_m: float = 0.1
+    # reach 2 edges, 0.4 m), and the pair is too long for a person. Both parts must be tall only
+    # for a cut through points (one person's arm held out makes a valley, but no empty band: it
+    # joins the shoulder). One voxel wide: close to the sensor the beams miss the shoulder and a
+    # swinging forearm shows 0.1-0.15 m off the body (sim side by side OS1-32 seed 1 at 1.3 m: a
+    # hidden person's track took it at 0.1 m, two switches). 0 disables.
+    split_gap_m: float = 0.2
     # Intensity keeps apart touching things of different materials, but it also cuts a body where
     # skin meets the shirt: at range a head and shoulders are one or two voxels, a chain too small
     # to be an object, and the body left behind is too short for the shape model (measured: the
