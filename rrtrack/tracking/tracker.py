@@ -53,6 +53,18 @@ class TrackerParams:
     position_std_m: float = 0.15
     velocity_std_mps: float = 1.0
     report_coast_frames: int = 3
+    # A track pays this much (metres of distance) for taking a background-voted object it may
+    # keep (`Detections.rescuable`) instead of a person: beside a trolley or a chair, a track
+    # takes the thing only when no person is near (sim non_person_motion OS1-32 seed 1: a track
+    # left its person for the trolley, 77 false reports).
+    rescue_cost_m: float = 0.3
+    # No track is born on a fragment: a person object within `fragment_gap_m` (footprint to
+    # footprint) of one a confirmed track took this scan, with under `fragment_share` of its
+    # visible area (`evidence.appearance`'s density) -- close to the sensor a swinging arm is cut
+    # off the body (sim case 4 OS1-32, 600 s: a track born on an arm at 2 m later took another
+    # person's identity, IDF1 0.65). 0 switches it off.
+    fragment_gap_m: float = 0.15
+    fragment_share: float = 0.3
     new_track_min_distance_m: float = 0.45
     trail_length: int = 50
     # A track born without evidence of motion -- while the background was being learned, or on
@@ -228,7 +240,13 @@ class Tracker:
         self._last_ns = None
 
     def gate_of(self, track: Track) -> float:
+        """The track's gate: it grows while the track misses, except for one still on probation
+        (`Track.born_learning`: it may be furniture, and a grown gate lets it jump onto another
+        thing and count the jump as travel -- sim following VLP-16 seed 2: a thing by the wall
+        jumped 0.9 m onto a chair and was then reported for 60 scans)."""
         p = self.params
+        if track.born_learning:
+            return p.gate_m
         return min(p.max_gate_m, p.gate_m + p.gate_growth_m_per_miss * track.misses)
 
     def set_occluded(self, flags: dict[int, bool]) -> None:
@@ -294,7 +312,8 @@ class Tracker:
             gates = np.array([self.gate_of(t) for t in tracks])
             pair = self._pair_terms(tracks, dist, looks[idx])
             big = 1e6
-            cost = np.where(dist <= gates[:, None], pair.sum(axis=2), big)
+            rescue = np.where(person[idx], 0.0, p.rescue_cost_m)
+            cost = np.where(dist <= gates[:, None], pair.sum(axis=2) + rescue[None, :], big)
             rows, cols = linear_sum_assignment(cost)
             for r, c in zip(rows, cols):
                 if cost[r, c] >= big:
@@ -357,9 +376,13 @@ class Tracker:
             del t.trail[: -p.trail_length]
             survivors.append(t)
         self.tracks = survivors
-        # Births: person objects nobody took, not on top of an existing track.
+        # Births: person objects nobody took, not on top of an existing track, not a fragment.
+        confirmed_ids = [t.track_id for t in self.tracks if t.confirmed]
+        held = np.flatnonzero(taken & np.isin(track_of, confirmed_ids))
         for obj in np.flatnonzero(strong & ~taken):
             if any(np.linalg.norm(t.xy - centers_xy[obj]) < p.new_track_min_distance_m for t in self.tracks if t.hidden_misses == 0):
+                continue
+            if p.fragment_gap_m > 0 and held.size and self._fragment_of(obj, held, centers_xy, sizes_m, looks[:, 2]):
                 continue
             kf = motion.constant_velocity_filter(centers_xy[obj], position_std_m=p.position_std_m,
                                                  velocity_std_mps=p.velocity_std_mps, measurement_std_m=p.measurement_std_m)
@@ -378,6 +401,15 @@ class Tracker:
         return Association(track_of, kept, person | kept, cost_m=f32.sum(axis=1), distance_m=f32[:, 0],
                            height_m=f32[:, 1], width_m=f32[:, 2], density_m=f32[:, 3], intensity_m=f32[:, 4],
                            contested=contested)
+
+    def _fragment_of(self, obj: int, held: np.ndarray, centers_xy: np.ndarray, sizes_m: np.ndarray,
+                     density: np.ndarray) -> bool:
+        """Object `obj` lies beside one of the `held` objects with a small share of its area."""
+        p = self.params
+        half = 0.5 * (sizes_m[obj, :2][None, :] + sizes_m[held, :2])
+        gap = np.max(np.abs(centers_xy[held] - centers_xy[obj][None, :]) - half, axis=1)
+        small = density[obj] <= density[held] + np.log(p.fragment_share)
+        return bool(np.any((gap <= p.fragment_gap_m) & small))
 
     def _in_gates(self, tracks: list[Track], centers_xy: np.ndarray) -> np.ndarray:
         """bool (T, M): object j lies inside track i's gate around its prediction."""
