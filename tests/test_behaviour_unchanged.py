@@ -7,7 +7,10 @@ for each method on three recordings: simulated case 4 seen by an OS1-32 (MCAP) a
 They were remade once on purpose, for issue 15 (the tracker's appearance cost and last-seen
 reacquisition, the pairs' cost terms on the record): the voting and hybrid outputs changed;
 the svm method's only in the archive's JSON schemas of Association and Votes (new fields), its
-tracks, .rrd and summary stayed equal. Records written faster since (issue 14: the .rrd's rows
+tracks, .rrd and summary stayed equal. Remade again for the cut through an empty band
+(`[segments] split_gap_m`) and the tracker's rescue cost, probation gate and fragment rule: the
+voting and hybrid outputs changed (on Jaemin seq A the voting tracks stayed equal), the svm
+method's not at all. Records written faster since (issue 14: the .rrd's rows
 as columns, the archive's zstd) kept them. Stage milliseconds are frozen at 0 for the
 comparison; every other value on the record is compared exactly.
 """
