@@ -210,8 +210,16 @@ class RecordWriter:
     def _child(self, parent_pid: int) -> None:
         from rrtrack.children import die_with_parent
 
+        # SIGTERM ends the loop between frames, never inside one: a frame half written leaves the
+        # mcap writer's state (its open chunk, its indexes) out of step with the file, and the
+        # summary written on close then failed its CRC (seen after a `kill -9` of the run).
+        writing = {"now": False, "stop": False}
+
         def stop(signum: int, frame: object) -> None:
-            raise _Stop
+            if writing["now"]:
+                writing["stop"] = True
+            else:
+                raise _Stop
 
         # The run answers Ctrl-C and then closes the writer; SIGTERM (the run's death, or
         # `abandon`) has the child finish with what it holds.
@@ -242,9 +250,15 @@ class RecordWriter:
                 if kind == _END:
                     break
                 if not failed:  # after an error, results are still taken: the run never waits on us
-                    failed = not self._write_all(channel, sinks, result, received_ns)
+                    writing["now"] = True
+                    try:
+                        failed = not self._write_all(channel, sinks, result, received_ns)
+                    finally:
+                        writing["now"] = False
                     if not failed:
                         frames[-1:] = [result.frame.index]
+                if writing["stop"]:
+                    raise _Stop
         except _Stop:
             pass
         finally:
