@@ -317,11 +317,12 @@ def _gap(u: np.ndarray, min_part_points: int) -> tuple[float, float] | None:
     if u.size < 2 * min_part_points:
         return None
     s = np.sort(u)
-    d = np.diff(s)[min_part_points - 1: u.size - min_part_points]  # gaps after the k-th point, k >= min
+    first = min_part_points - 1  # the gap after s[k] leaves k + 1 points below it
+    d = np.diff(s)[first: u.size - min_part_points]
     if d.size == 0:
         return None
-    k = int(np.argmax(d)) + min_part_points - 1
-    return float(d[k - min_part_points + 1]), 0.5 * float(s[k] + s[k + 1])
+    k = first + int(np.argmax(d))
+    return float(s[k + 1] - s[k]), 0.5 * float(s[k] + s[k + 1])
 
 
 def _valley(u: np.ndarray, *, min_extent_m: float, bin_m: float, valley_ratio: float) -> tuple[float, float] | None:

@@ -62,7 +62,8 @@ class TrackerParams:
     # footprint) of one a confirmed track took this scan, with under `fragment_share` of its
     # visible area (`evidence.appearance`'s density) -- close to the sensor a swinging arm is cut
     # off the body (sim case 4 OS1-32, 600 s: a track born on an arm at 2 m later took another
-    # person's identity, IDF1 0.65). 0 switches it off.
+    # person's identity, IDF1 0.65). Off where the density is unknown (detections from boxes
+    # alone, as KITTI's); 0 switches it off.
     fragment_gap_m: float = 0.15
     fragment_share: float = 0.3
     new_track_min_distance_m: float = 0.45
