@@ -74,3 +74,46 @@ def test_lone_fragment_stays_dropped() -> None:
     objs = _segment(np.vstack([pts, stray]), np.concatenate([inten, [50.0, 50.0, 50.0]]).astype(np.float32), attach=True)
     assert len(objs) == 1
     assert np.all(objs.point_object[-3:] == -1)
+
+
+
+def _learning_exclusions(sensor_name: str) -> tuple[float, float]:
+    """Shares of a person-sized cabinet's and of a standing person's pixels the voting method
+    leaves out of the background it learns (`person_while_learning`)."""
+    from rrtrack.methods import make_method
+    from rrtrack.sim.cases import office, office_furniture
+    from rrtrack.sim.people import Body, plan, stand
+    from rrtrack.sim.raycast import FURNITURE_LABEL_BASE, person_label
+    from rrtrack.sim.scene import Scenario
+    from rrtrack.sim.sensors import sensor_by_name
+    from rrtrack.sim.simulate import simulate
+    from rrtrack.stages.rangeimage import pixels
+
+    # The office's cabinet (0.5 x 1.0 x 1.9 m by the wall, 5.4 m away; sim case 6): seen by a
+    # VLP-16, shape and shade vote for a person in every learning scan, the normals (flat faces)
+    # against in three of four. And a person standing from the first scan.
+    furniture = office_furniture()
+    assert furniture[3].name == "cabinet"
+    person = plan(1, Body.random(np.random.default_rng(3)), (3.0, 1.0), 2.5, [stand(3.0)])
+    scenario = Scenario("test", "cabinet and a standing person", sensor_by_name(sensor_name), 0, 1.0, office(),
+                        furniture=furniture, people=(person,))
+    cab_label = FURNITURE_LABEL_BASE + 3
+    method = make_method("voting")
+    last = None
+    for last in simulate(scenario, stop=6):
+        method.process(last.frame)
+    assert last is not None and method.background is not None and method.background.learned
+    row, col = pixels(last.frame, method.geometry)
+    plw = method.background.person_while_learning[row, col]
+    return float(plw[last.label == cab_label].mean()), float(plw[last.label == person_label(1)].mean())
+
+
+def test_person_sized_cabinet_is_learned_into_the_background() -> None:
+    """Only objects the shape and the normals both call a person are kept out of the background
+    while it is learned. A cabinet the majority calls one (shape and shade for, normals against)
+    was kept out before: its pixels stayed unknown, every return there foreground, and once a
+    walker's track passed it the track held it for good (split runs of sim case 6, VLP-16). A
+    person standing from the first scan is still kept out, and so found from the start."""
+    cab, person = _learning_exclusions("vlp-16")
+    assert cab < 0.05
+    assert person > 0.5

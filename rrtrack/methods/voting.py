@@ -118,7 +118,7 @@ class VotingMethod(Method):
         self._recent_images.append(scan.image)
         del self._recent_images[: -self.config.tracking.motion_lag_frames]
         with timer("adapt"):
-            self._adapt(scan, roi_index, objects, association, learning, dt_s)
+            self._adapt(scan, roi_index, objects, votes, association, learning, dt_s)
 
         warnings = []
         if learning and self.background.learned:
@@ -257,14 +257,20 @@ class VotingMethod(Method):
         elif learning and self._learning_candidates is None:
             self._learning_candidates = Boxes.empty()
 
-    def _adapt(self, scan: ScanPoints, roi_index: np.ndarray, objects: Objects, association: Association,
-               learning: bool, dt_s: float) -> None:
+    def _adapt(self, scan: ScanPoints, roi_index: np.ndarray, objects: Objects, votes: Votes,
+               association: Association, learning: bool, dt_s: float) -> None:
         """Learn the background (people's pixels left out), or adapt it slowly (tracked people protected)."""
         cfg, bg, geometry = self.config, self.background, self.geometry
         assert bg is not None and geometry is not None
         if learning:
             person_pixels = np.zeros(scan.image.shape, bool)
-            on_person = association.person[objects.point_object[objects.point_object >= 0]]
+            # Left out are the objects the shape and the normals both call a person, not every
+            # majority: a person-sized cabinet (shape and shade for, its flat faces' normals
+            # against) left out stays unknown background, all foreground, and a walker's track
+            # that passes it holds it for good (sim case 6 runs split at other moments: IDF1
+            # 0.37 against 0.86). A person standing still gets both votes (test_still_people).
+            strong = association.person & (votes.shape == PERSON) & (votes.normals == PERSON)
+            on_person = strong[objects.point_object[objects.point_object >= 0]]
             idx = roi_index[objects.point_object >= 0][on_person]
             person_pixels[scan.row[idx], scan.col[idx]] = True
             bg.learn(scan.image, _dilate_cols(person_pixels, 2))

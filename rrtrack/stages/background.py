@@ -1,7 +1,8 @@
 """Background model in the range image, learned without a prior map (voting paper 3.1).
 
 Per pixel, the background range is the median of the first `learn_frames` scans, leaving out
-pixels that the classifiers put on a person in those scans -- so a person standing in the room
+pixels that the classifiers put on a person in those scans (the voting method: objects the shape
+and the normals both call one) -- so a person standing in the room
 while the model is learned is not baked into it (their pixels stay "unknown" and every return
 there is foreground; the model remembers them as `person_while_learning`). A point is foreground
 when it is nearer than the background of its pixel and of its azimuth neighbours by more than a
