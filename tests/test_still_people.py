@@ -117,3 +117,51 @@ def test_person_sized_cabinet_is_learned_into_the_background() -> None:
     cab, person = _learning_exclusions("vlp-16")
     assert cab < 0.05
     assert person > 0.5
+
+
+def _objects_of(point_object: np.ndarray, m: int):  # type: ignore[no-untyped-def]
+    from rrtrack.stages.segments import Objects
+
+    f = np.float32
+    z = np.zeros((m, 3), f)
+    return Objects(np.zeros(0, np.int32), point_object.astype(np.int32), z, z, z, np.ones(m, np.int32),
+                   np.ones(m, np.int32), np.ones(m, f), np.ones(m, f), np.zeros(m, f), np.ones(m, f), np.zeros((m, 3, 3), f))
+
+
+def test_pieces_of_a_wall_see_nothing_behind_them_a_person_does() -> None:
+    """`surface_pieces` on a range image: a wall 4 m away seen obliquely (range growing 2 cm a
+    column), a piece of it cut out (0), the same with something nearer hiding its right side (1),
+    a person 2.5 m away in front of it (2), and a person with a nearer thing at their right (3)."""
+    from rrtrack.tracking.evidence import surface_pieces
+
+    rows, cols = 8, 200
+    image = np.tile(4.0 + 0.02 * np.arange(cols, dtype=np.float32), (rows, 1))
+    pieces = {0: range(20, 32), 1: range(60, 72), 2: range(110, 118), 3: range(150, 158)}
+    image[:, 72:80] = 2.0  # nearer than the wall, right of piece 1
+    image[:, 110:118] = 2.5 + 0.01 * np.arange(8)  # person 2
+    image[:, 150:158] = 2.5  # person 3 ...
+    image[:, 158:165] = 1.5  # ... with something nearer at their right
+    image[:, 109] = 3.2  # a mixed return at person 2's left edge
+    row, col, obj = [], [], []
+    for j, cs in pieces.items():
+        for r in range(rows):
+            for c in cs:
+                row.append(r), col.append(c), obj.append(j)
+    row_a, col_a = np.array(row), np.array(col)
+    flagged = surface_pieces(_objects_of(np.array(obj), 4), row_a, col_a, image)
+    assert flagged.tolist() == [True, True, False, False]
+
+
+def test_surface_pieces_across_the_azimuth_seam() -> None:
+    """An object across column 0 is one run of columns, not one spanning the whole turn."""
+    from rrtrack.tracking.evidence import surface_pieces
+
+    rows, cols = 4, 100
+    image = np.full((rows, cols), 5.0, np.float32)
+    cs = [97, 98, 99, 0, 1, 2]
+    image[:, cs] = 2.0  # a person across the seam, the wall behind
+    row = np.repeat(np.arange(rows), len(cs))
+    col = np.tile(cs, rows)
+    assert not surface_pieces(_objects_of(np.zeros(row.size), 1), row, col, image)[0]
+    image[:, cs] = 5.0  # now a piece of the wall
+    assert surface_pieces(_objects_of(np.zeros(row.size), 1), row, col, image)[0]

@@ -270,6 +270,10 @@ class VotingMethod(Method):
             # that passes it holds it for good (sim case 6 runs split at other moments: IDF1
             # 0.37 against 0.86). A person standing still gets both votes (test_still_people).
             strong = association.person & (votes.shape == PERSON) & (votes.normals == PERSON)
+            # Nor is a piece of a wall or a corner the segmentation cut out: it sees nothing behind
+            # it at either side (`evidence.surface_pieces`), where a person hides the room.
+            if strong.any():
+                strong &= ~evidence.surface_pieces(objects, scan.row[roi_index], scan.col[roi_index], scan.image)
             on_person = strong[objects.point_object[objects.point_object >= 0]]
             idx = roi_index[objects.point_object >= 0][on_person]
             person_pixels[scan.row[idx], scan.col[idx]] = True

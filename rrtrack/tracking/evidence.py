@@ -302,3 +302,57 @@ def protected_pixels(pts: np.ndarray, row: np.ndarray, col: np.ndarray, shape: t
     inside = inside_any(pts, boxes)
     protected[row[inside], col[inside]] = True
     return protected
+
+
+
+def surface_pieces(objects: Objects, row: np.ndarray, col: np.ndarray, image_m: np.ndarray, *, side_px: int = 3,
+                   tol_m: float = 0.05, tol_per_m: float = 0.01, max_free_share: float = 0.5) -> np.ndarray:
+    """bool (M,): objects that see nothing behind them at either side, in most of their rows.
+
+    A body standing free hides what is behind it: in a row, the pixels just beyond its left or
+    right edge see something farther (or nothing) -- that side is open. A piece of a wall or of a
+    room's corner that the segmentation cut out of a longer surface has no open side: beyond its
+    edges the same surface runs on at the range the edge's slope predicts, or something nearer
+    hides it. Such a piece can pass the shape test like a body (a corner's two faces even pass
+    the normals), but it is structure. A row is free when either side is open; an object is a
+    surface piece when at most `max_free_share` of its rows are. Pixels 2..`side_px` beyond an
+    edge are compared (the first may be a mixed return), farther than `tol_m + tol_per_m * range`
+    beyond the predicted range counting as open.
+
+    Args:
+        row, col: int (N,) range-image pixel of each of the objects' input points.
+        image_m: float32 (rows, cols) the scan's nearest range per pixel (+inf where none).
+    """
+    m = len(objects)
+    out = np.zeros(m, bool)
+    sel = objects.point_object >= 0
+    if m == 0 or not sel.any():
+        return out
+    rows, cols = image_m.shape
+    obj, r, c = objects.point_object[sel].astype(np.int64), row[sel].astype(np.int64), col[sel].astype(np.int64)
+    ref = np.zeros(m, np.int64)
+    ref[obj[::-1]] = c[::-1]  # each object's first point's column: columns are taken relative to it (the seam)
+    rel = (c - ref[obj] + cols // 2) % cols - cols // 2
+    key = obj * rows + r
+    order = np.lexsort((rel, key))
+    key, rel = key[order], rel[order]
+    first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    last = np.r_[first[1:] - 1, key.size - 1]
+    k_obj, k_row = key[first] // rows, key[first] % rows
+    left, right = (ref[k_obj] + rel[first]) % cols, (ref[k_obj] + rel[last]) % cols
+
+    def is_open(edge: np.ndarray, step: int) -> np.ndarray:
+        e = image_m[k_row, edge].astype(np.float64)
+        inner = image_m[k_row, (edge - step) % cols].astype(np.float64)
+        with np.errstate(invalid="ignore"):
+            slope = np.where(np.isfinite(inner) & np.isfinite(e), e - inner, 0.0)
+            tol = tol_m + tol_per_m * e
+            open_ = np.isfinite(e)
+            for k in range(2, side_px + 1):
+                s = image_m[k_row, (edge + k * step) % cols].astype(np.float64)
+                open_ &= ~np.isfinite(s) | (s > e + k * slope + tol)
+        return open_
+
+    free = is_open(left, -1) | is_open(right, 1)
+    share = np.bincount(k_obj, free.astype(float), m) / np.maximum(np.bincount(k_obj, minlength=m), 1)
+    return share <= max_free_share
