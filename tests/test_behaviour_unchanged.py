@@ -11,8 +11,9 @@ tracks, .rrd and summary stayed equal. Remade again for the cut through an empty
 (`[segments] split_gap_m`) and the tracker's rescue cost, probation gate and fragment rule: the
 voting and hybrid outputs changed (on Jaemin seq A the voting tracks stayed equal), the svm
 method's not at all. Remade for background learning leaving out only what the shape and the
-normals both call a person: only the voting run on Jaemin seq A changed, in its records (archive,
-.rrd, summary), its tracks stayed equal. Records written faster since (issue 14: the .rrd's rows
+normals both call a person and no piece of a wall (`evidence.surface_pieces`): only the voting and
+hybrid runs on Jaemin seq A changed, in their records (archive, .rrd, summary), their tracks
+stayed equal. Records written faster since (issue 14: the .rrd's rows
 as columns, the archive's zstd) kept them. Stage milliseconds are frozen at 0 for the
 comparison; every other value on the record is compared exactly.
 """
