@@ -172,3 +172,60 @@ def test_an_arm_held_out_leaves_no_empty_band(rng: np.random.Generator) -> None:
     objs, votes = _classify_scene([*_person(3.0, 0.0), arm], (2.0, 4.0, -1.0, 1.5), rng)
     assert len(objs) == 1 and bool(votes.label[0])
     assert float(objs.maxs[0, 1]) > 0.7
+
+
+def _hidden_shares_one_by_one(obj, row, col, near_r, image, k, nearer_m, m):  # type: ignore[no-untyped-def]
+    """The shade classifier's boundary shares object by object (as it was computed before it was
+    vectorised): the reference the vectorised form must equal exactly."""
+    rows, cols = image.shape
+    side, below = np.zeros(m), np.zeros(m)
+    offs = np.arange(1, k + 1)
+    for i in range(m):
+        mask = obj == i
+        r, c = row[mask].astype(np.int64), col[mask].astype(np.int64)
+        if c.max() - c.min() > cols // 2:
+            c = np.where(c < cols // 2, c + cols, c)
+        limit = near_r[i] - nearer_m
+        ur = np.unique(r)
+        cmin, cmax = np.full(rows, np.iinfo(np.int64).max), np.full(rows, np.iinfo(np.int64).min)
+        np.minimum.at(cmin, r, c)
+        np.maximum.at(cmax, r, c)
+        left = image[ur[:, None], (cmin[ur][:, None] - offs) % cols]
+        right = image[ur[:, None], (cmax[ur][:, None] + offs) % cols]
+        side[i] = 0.5 * ((left < limit).any(axis=1).mean() + (right < limit).any(axis=1).mean())
+        uc = np.unique(c)
+        rmax = np.full(uc.size, -1)
+        np.maximum.at(rmax, np.searchsorted(uc, c), r)
+        below_rows = rmax[:, None] + offs
+        valid = below_rows < rows
+        vals = np.where(valid, image[np.minimum(below_rows, rows - 1), uc[:, None] % cols], np.inf)
+        has_room = valid.any(axis=1)
+        below[i] = (vals < limit).any(axis=1)[has_room].mean() if has_room.any() else 0.0
+    return side, below
+
+
+def test_shade_boundary_shares_equal_the_object_by_object_reference() -> None:
+    """Vectorised over objects, the hidden side / below shares are bit for bit the per-object
+    ones, on random objects: small and wide, across the azimuth seam, more than half a turn wide,
+    reaching the bottom row."""
+    from rrtrack.stages.classify import _hidden_shares
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        rows, cols = int(rng.integers(4, 40)), int(rng.integers(16, 400))
+        image = rng.uniform(0.5, 8.0, (rows, cols)).astype(np.float32)
+        image[rng.random((rows, cols)) < 0.1] = np.inf
+        m = int(rng.integers(1, 6))
+        obj, row, col = [], [], []
+        for i in range(m):
+            n = int(rng.integers(1, 60))
+            c0, width = int(rng.integers(0, cols)), int(rng.integers(1, cols))
+            obj += [i] * n
+            row += rng.integers(0, rows, n).tolist()
+            col += ((c0 + rng.integers(0, width, n)) % cols).tolist()
+        obj_a, row_a, col_a = np.array(obj), np.array(row, np.int32), np.array(col, np.int32)
+        near_r = rng.uniform(0.5, 8.0, m)
+        k = int(rng.integers(1, 4))
+        got = _hidden_shares(obj_a, row_a, col_a, near_r, image, ShadeParams(boundary_px=k, nearer_m=0.3), m)
+        want = _hidden_shares_one_by_one(obj_a, row_a, col_a, near_r, image, k, 0.3, m)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rrtrack.stages.rangeimage import row_extents
 from rrtrack.stages.segments import Objects
 from rrtrack.stages.voxels import Voxels
 
@@ -300,33 +301,27 @@ def _hidden_shares(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Share of each object's left/right and lower boundary pixels that hold nearer returns."""
     rows, cols = image.shape
-    side = np.zeros(m)
-    below = np.zeros(m)
     k = model.boundary_px
-    for i in range(m):  # per object (a handful per frame), vectorised over its pixels
-        mask = obj == i
-        r, c = row[mask].astype(np.int64), col[mask].astype(np.int64)
-        # Unwrap objects straddling the azimuth seam.
-        if c.max() - c.min() > cols // 2:
-            c = np.where(c < cols // 2, c + cols, c)
-        limit = near_r[i] - model.nearer_m
-        ur = np.unique(r)
-        cmin = np.full(rows, np.iinfo(np.int64).max)
-        cmax = np.full(rows, np.iinfo(np.int64).min)
-        np.minimum.at(cmin, r, c)
-        np.maximum.at(cmax, r, c)
-        offs = np.arange(1, k + 1)
-        left = image[ur[:, None], (cmin[ur][:, None] - offs) % cols]
-        right = image[ur[:, None], (cmax[ur][:, None] + offs) % cols]
-        side[i] = 0.5 * ((left < limit).any(axis=1).mean() + (right < limit).any(axis=1).mean())
-        uc = np.unique(c)
-        rmax = np.full(uc.size, -1)
-        np.maximum.at(rmax, np.searchsorted(uc, c), r)
-        below_rows = rmax[:, None] + offs
-        valid = below_rows < rows
-        vals = np.where(valid, image[np.minimum(below_rows, rows - 1), uc[:, None] % cols], np.inf)
-        has_room = valid.any(axis=1)
-        below[i] = (vals < limit).any(axis=1)[has_room].mean() if has_room.any() else 0.0
+    offs = np.arange(1, k + 1)
+    # Sides: in each of an object's rows, the k pixels beyond its first and last column.
+    k_obj, k_row, first, last = row_extents(obj, row, col, m=m, shape=image.shape)
+    limit = near_r - model.nearer_m
+    left = (image[k_row[:, None], (first[:, None] - offs) % cols] < limit[k_obj, None]).any(axis=1)
+    right = (image[k_row[:, None], (last[:, None] + offs) % cols] < limit[k_obj, None]).any(axis=1)
+    n_rows = np.maximum(np.bincount(k_obj, minlength=m), 1)
+    side = 0.5 * (np.bincount(k_obj, left, m) / n_rows + np.bincount(k_obj, right, m) / n_rows)
+    # Below: in each of an object's columns, the k pixels under its lowest row (where there are any).
+    keys, inv = np.unique(obj.astype(np.int64) * cols + col.astype(np.int64) % cols, return_inverse=True)
+    lowest = np.full(keys.size, -1)
+    np.maximum.at(lowest, inv, row.astype(np.int64))
+    c_obj = keys // cols
+    below_rows = lowest[:, None] + offs
+    valid = below_rows < rows
+    vals = np.where(valid, image[np.minimum(below_rows, rows - 1), (keys % cols)[:, None]], np.inf)
+    has_room = valid.any(axis=1)
+    hit = (vals < limit[c_obj, None]).any(axis=1) & has_room
+    n_room = np.bincount(c_obj, has_room, m)
+    below = np.where(n_room > 0, np.bincount(c_obj, hit, m) / np.maximum(n_room, 1), 0.0)
     return side, below
 
 

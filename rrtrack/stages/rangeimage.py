@@ -90,3 +90,31 @@ def pixels(frame: Frame, geometry: ImageGeometry) -> tuple[np.ndarray, np.ndarra
         nearer_prev = np.abs(elev - beams[pos - 1]) < np.abs(elev - beams[pos])
         pos = np.where(nearer_prev, pos - 1, pos)
     return pos.astype(np.int32), col
+
+
+def row_extents(obj: np.ndarray, row: np.ndarray, col: np.ndarray, *, m: int,
+                shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each object's leftmost and rightmost column in each of its rows of the range image.
+
+    Args:
+        obj, row, col: int (N,) object and pixel of each point (objects 0..m-1).
+        shape: (rows, cols) of the range image.
+
+    Returns:
+        (object, row, first column, last column) of each (object, row) pair, K each. An object
+        spanning more than half a turn is taken to straddle the azimuth seam: its columns left of
+        the middle count a turn on, so first/last may exceed `cols` (index the image modulo).
+    """
+    rows, cols = shape
+    obj, row, col = obj.astype(np.int64), row.astype(np.int64), col.astype(np.int64)
+    big = np.iinfo(np.int64).max
+    lo, hi = np.full(m, big), np.full(m, -big)
+    np.minimum.at(lo, obj, col)
+    np.maximum.at(hi, obj, col)
+    wraps = (hi - lo) > cols // 2
+    col = np.where(wraps[obj] & (col < cols // 2), col + cols, col)
+    keys, inv = np.unique(obj * rows + row, return_inverse=True)
+    first, last = np.full(keys.size, big), np.full(keys.size, -big)
+    np.minimum.at(first, inv, col)
+    np.maximum.at(last, inv, col)
+    return keys // rows, keys % rows, first, last

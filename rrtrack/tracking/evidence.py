@@ -30,6 +30,7 @@ import numpy as np
 
 from rrtrack.kernels.image import cone_counts, nearer_than_model
 from rrtrack.stages.classify import PERSON
+from rrtrack.stages.rangeimage import row_extents
 from rrtrack.stages.roi import inside_any
 from rrtrack.tracking.tracker import APPEARANCE, TrackerParams
 from rrtrack.types import Boxes
@@ -304,7 +305,6 @@ def protected_pixels(pts: np.ndarray, row: np.ndarray, col: np.ndarray, shape: t
     return protected
 
 
-
 def surface_pieces(objects: Objects, row: np.ndarray, col: np.ndarray, image_m: np.ndarray, *, side_px: int = 3,
                    tol_m: float = 0.05, tol_per_m: float = 0.01, max_free_share: float = 0.5) -> np.ndarray:
     """bool (M,): objects that see nothing behind them at either side, in most of their rows.
@@ -324,22 +324,12 @@ def surface_pieces(objects: Objects, row: np.ndarray, col: np.ndarray, image_m: 
         image_m: float32 (rows, cols) the scan's nearest range per pixel (+inf where none).
     """
     m = len(objects)
-    out = np.zeros(m, bool)
     sel = objects.point_object >= 0
     if m == 0 or not sel.any():
-        return out
-    rows, cols = image_m.shape
-    obj, r, c = objects.point_object[sel].astype(np.int64), row[sel].astype(np.int64), col[sel].astype(np.int64)
-    ref = np.zeros(m, np.int64)
-    ref[obj[::-1]] = c[::-1]  # each object's first point's column: columns are taken relative to it (the seam)
-    rel = (c - ref[obj] + cols // 2) % cols - cols // 2
-    key = obj * rows + r
-    order = np.lexsort((rel, key))
-    key, rel = key[order], rel[order]
-    first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    last = np.r_[first[1:] - 1, key.size - 1]
-    k_obj, k_row = key[first] // rows, key[first] % rows
-    left, right = (ref[k_obj] + rel[first]) % cols, (ref[k_obj] + rel[last]) % cols
+        return np.zeros(m, bool)
+    cols = image_m.shape[1]
+    k_obj, k_row, first, last = row_extents(objects.point_object[sel], row[sel], col[sel], m=m, shape=image_m.shape)
+    left, right = first % cols, last % cols
 
     def is_open(edge: np.ndarray, step: int) -> np.ndarray:
         e = image_m[k_row, edge].astype(np.float64)
